@@ -122,8 +122,8 @@ class Chain:
 
     @property
     def nu(self) -> complex:
-        """Off-diagonal of the symmetrised chain, sqrt(a b) (-> 1/h^2)."""
-        return np.sqrt(complex(self.a) * complex(self.b))
+        """Off-diagonal of the symmetrised chain: a/r = b r, a square root of a b (-> 1/h^2)."""
+        return complex(self.b) * self.r
 
     @cached_property
     def weights(self) -> np.ndarray:

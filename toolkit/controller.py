@@ -1,0 +1,496 @@
+"""Control law (equ-controller), transformation (equ-transformation2), P1 and the update law
+(equ-law1)-(equ-law2), as CasADi Functions with numpy wrappers.
+
+One `FieldLaw` serves u and z alike.  Per angular mode n (SPEC sections 5, 6):
+
+    Phi_n  = Dh int_0^1 p_n(1, tau) vartheta_n(tau) dtau + int_0^1 gamma_n(1, tau) phi_n(tau) dtau,
+    h_n(s) = vartheta_n(s) - Dh int_0^s p_n(s, tau) vartheta_n dtau - int_0^1 gamma_n(s, tau) phi_n dtau,
+    P1_n(s) = -d_tau gamma_n(s, 1) vartheta_n(0) + (1/Dh) int_0^1 d_s gamma_n(s, tau) phi_n dtau,
+    tau(t) = -4 pi sum_n int_0^1 (1 + s) Re(conj(h_n) P1_n) ds,
+    Dh'    = rho Proj_[D_lo, D_hi]{tau}.
+
+Discretisation (docs/controller.md):
+* phi lives on the agent grid; int gamma phi dtau is the trapezoid rule on the rings, which in
+  sine coordinates is phi_l = 2 h sum_q sin(l pi s_q) phi_q (exact for the network kernels).
+* vartheta lives on a uniform actuator grid tau_k = k/K, k = 0..K, read as piecewise linear
+  (exact for a first-order hold); p_n is integrated against it exactly (series.psi0/psi1).
+  vartheta_n(1) = Phi_n: the law is implicit and is solved per mode as a scalar linear equation.
+* Everything D-hat-dependent uses the separable structure exp(Dh (sigma_l - mu_n) s) =
+  exp(Dh sigma_l s) exp(-Dh mu_n s): arrays are (modes l) x (nodes k) and (modes n) x (nodes k),
+  nothing 4-D is formed.
+* The actuator state enters in angular Fourier coordinates (rows k = 0..K-1; row K is the
+  unknown Phi).  `to_angular_modes` converts measured values at the leaders.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .cx import Cx
+from .design import Design, FieldSpec
+from .formation import network_formation
+from .kernels import Kernels, KernelSeries, NetworkKernels
+from .network import Chain, angular_modes, from_angular_modes, theta_grid, to_angular_modes
+from .series import psi_function
+
+__all__ = ["FieldLaw", "Controller", "NumericalOverflow", "KERNEL_FAMILIES", "projection"]
+
+KERNEL_FAMILIES = ("network", "continuum")
+
+
+class NumericalOverflow(ArithmeticError):
+    """A controller quantity is not finite: reported, never passed on as NaN."""
+
+
+def _dft_matrix(N: int) -> np.ndarray:
+    """F[n, j] with v_n = sum_j F[n, j] v_j (network.to_angular_modes as a matrix)."""
+    return to_angular_modes(np.eye(N), axis=0)
+
+
+def _idft_matrix(N: int) -> np.ndarray:
+    return from_angular_modes(np.eye(N), axis=0)
+
+
+def _mass_matrix(K: int) -> np.ndarray:
+    """int_0^1 (1 + s) f g ds = f^T M g for piecewise-linear f, g on s_k = k/K (exact)."""
+    x, w = np.polynomial.legendre.leggauss(3)
+    Mm = np.zeros((K + 1, K + 1))
+    d = 1.0 / K
+    for k in range(K):
+        s = k * d + (x + 1) * d / 2
+        wt = w * d / 2 * (1 + s)
+        phi0 = (s - k * d) / d
+        basis = np.vstack([1 - phi0, phi0])
+        Mm[k : k + 2, k : k + 2] += (basis * wt) @ basis.T
+    return Mm
+
+
+def projection(dhat, tau, lower: float, upper: float):
+    """Proj_[lower, upper]{tau} (equ-law2); works on numbers and CasADi expressions."""
+    at_lower = ca.logic_and(dhat <= lower, tau < 0)
+    at_upper = ca.logic_and(dhat >= upper, tau > 0)
+    return ca.if_else(ca.logic_or(at_lower, at_upper), 0.0, tau)
+
+
+@dataclass(frozen=True)
+class FieldLaw:
+    """Kernels, control law, transformation and P1 of one field on the agent network."""
+
+    spec: FieldSpec
+    M: int
+    N: int
+    K: int  # actuator-grid intervals
+    family: str
+    lower: float
+    tol: float
+
+    # ------------------------------------------------------------------ static data
+    @cached_property
+    def chain(self) -> Chain:
+        return Chain(self.spec.target.lam, self.spec.target.beta, self.M)
+
+    @cached_property
+    def kernels(self):
+        c = self.spec.lam_prime
+        if self.family == "network":
+            return NetworkKernels(c, self.M, self.N, tol=self.tol, beta=self.spec.target.beta)
+        if self.family == "continuum":
+            return Kernels(c, tol=self.tol)
+        raise ValueError(f"kernels must be one of {KERNEL_FAMILIES}, got {self.family!r}")
+
+    @cached_property
+    def terms(self) -> int:
+        """Series terms: all M-2 network modes; for the continuum at least M-2 and enough for tol
+        in every actuator cell at Dh >= D_lo (the last cell's tail is summed in closed form)."""
+        m = self.M - 2
+        if self.family == "network":
+            return m
+        c = self.spec.lam_prime
+        delta = 1.0 / self.K
+        need = (np.log(1.0 / self.tol) + np.log(max(1.0, abs(c))) + 5.0) / (self.lower * delta * np.pi**2)
+        need += max(0.0, np.real(c)) / np.pi**2
+        return max(m, int(np.ceil(np.sqrt(need))))
+
+    @cached_property
+    def series(self) -> KernelSeries:
+        return self.kernels.series(self.terms)
+
+    @cached_property
+    def mu(self) -> np.ndarray:
+        """Angular eigenvalue of each mode, numpy FFT order."""
+        return np.asarray(self.kernels.mu(angular_modes(self.N)), dtype=float)
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """phi_i = weights_i (u_i - ubar_i): r^i on the network, exp(beta s/2) for continuum kernels."""
+        if self.family == "network":
+            return self.chain.weights
+        return np.exp(self.spec.target.beta * np.linspace(0, 1, self.M) / 2)
+
+    @cached_property
+    def formation(self) -> np.ndarray:
+        """The desired formation: exact steady state of the network (M x N)."""
+        return network_formation(self.spec.target, self.M, self.N)
+
+    @cached_property
+    def projector(self) -> np.ndarray:
+        """S[l, q] = 2 h sin(l pi s_q) for interior rings: phi_l = S phi (trapezoid rule)."""
+        h = 1.0 / (self.M - 1)
+        q = np.arange(1, self.M - 1) * h
+        return 2.0 * h * np.sin(np.outer(self.series.wavenumber, q))
+
+    @cached_property
+    def singular_tails(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T1_n, T2_n) of the continuum series beyond the last term (zero on the network)."""
+        if self.family == "network":
+            z = np.zeros(self.N, dtype=complex)
+            return z, z
+        t = [self.kernels.singular_tail("p", mu, self.terms) for mu in self.mu]
+        return np.array([a for a, _ in t]), np.array([b for _, b in t])
+
+    @property
+    def complex_kernels(self) -> bool:
+        return self.series.complex_valued
+
+    # ------------------------------------------------------------------ CasADi graph
+    def kernel_arrays(self, dhat) -> dict:
+        """Everything that depends on Dh, as Cx of MX: E (I x K+1), F (N x K+1), A, B (N x K), G1 (m)."""
+        ser, K = self.series, self.K
+        d = 1.0 / K
+        s = np.arange(K + 1) * d
+        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
+        E = (sig @ Cx(ca.DM(s).T) * dhat).exp()  # exp(Dh sigma_l s_k)
+        F = ca.exp(-dhat * ca.mtimes(ca.DM(self.mu), ca.DM(s).T))  # exp(-Dh mu_n s_k)
+        mu_row = Cx(ca.DM(self.mu).T)
+        Z = (sig @ Cx(ca.DM.ones(1, self.N)) - Cx(ca.DM.ones(len(ser.sigma), 1)) @ mu_row) * (dhat * d)
+        Z = Z.T()  # N x I
+        psi = psi_function(not Z.is_real).map(self.N * len(ser.sigma))
+        flat = [ca.vec(Z.re)] + ([ca.vec(Z.im)] if not Z.is_real else [])
+        p0r, p0i, p1r, p1i = psi(*[f.T for f in flat])
+        shape = (self.N, len(ser.sigma))
+        p0 = Cx(ca.reshape(p0r, *shape), None if Z.is_real else ca.reshape(p0i, *shape))
+        p1 = Cx(ca.reshape(p1r, *shape), None if Z.is_real else ca.reshape(p1i, *shape))
+        coef = _cdm(ser.input_gain * ser.gain * d)  # c_l Delta
+        rowcoef = coef.T()
+        C0 = p0 * (Cx(ca.DM.ones(self.N, 1)) @ rowcoef)
+        C1 = p1 * (Cx(ca.DM.ones(self.N, 1)) @ rowcoef)
+        EK = E[:, :K]
+        A = (C0 @ EK) * Cx(F[:, :K])
+        B = (C1 @ EK) * Cx(F[:, :K])
+        t1, t2 = self.singular_tails
+        if np.any(t1 != 0):
+            tailA = _cdm(t1) * (1.0 / dhat) - _cdm(t2) * (1.0 / (dhat * dhat * d))
+            tailB = _cdm(t2) * (1.0 / (dhat * dhat * d))
+            A = _add_column0(A, tailA)
+            B = _add_column0(B, tailB)
+        gain = _cdm(ser.gain)
+        G1 = _cdm(self.projector.T) @ (gain * E[:, K])  # m: gamma_0(1, tau_q) h
+        return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
+
+    def phi(self, u: Cx) -> Cx:
+        """phi on the interior rings from positions u (M x N): weights (u - ubar)."""
+        w = _cdm(self.weights[1:-1])
+        e = u[1:-1, :] - _cdm(self.formation[1:-1, :])
+        return e * (w @ Cx(ca.DM.ones(1, self.N)))
+
+    def control_law(self, arrays: dict, dhat, phi: Cx, theta_hat: Cx) -> Cx:
+        """Phi_n (1 x N) solving the implicit law (equ-controller); theta_hat is K x N (k < K)."""
+        K = self.K
+        A, B, F = arrays["A"], arrays["B"], arrays["F"]
+        g = arrays["G1"].T() @ phi  # 1 x N, physical
+        gamma_term = (g @ _cdm(_dft_matrix(self.N).T)) * Cx(F[:, K].T)
+        rev = Cx(
+            ca.vertcat(*[theta_hat.re[K - 1 - j, :] for j in range(K)]),
+            None if theta_hat.im is None else ca.vertcat(*[theta_hat.im[K - 1 - j, :] for j in range(K)]),
+        )  # rev[j] = theta_hat[K-1-j] = vartheta(tau_{K-1-j})
+        At, Bt = A.T(), B.T()  # K x N, row d
+        known = _colsum(At[1:, :] * rev[: K - 1, :]) + _colsum(Bt * rev)
+        return (gamma_term + known * dhat) / (1.0 - At[0, :] * dhat)
+
+    def modal_phi(self, phi: Cx) -> Cx:
+        """phi_{l, n} (I x N): sine coefficients of each angular mode."""
+        return _cdm(self.projector) @ (phi @ _cdm(_dft_matrix(self.N).T))
+
+    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx) -> Cx:
+        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
+        K = self.K
+        A, B, E, F = arrays["A"].T(), arrays["B"].T(), arrays["E"], arrays["F"]
+        rows = []
+        for k in range(K + 1):
+            acc = None
+            if k > 0:
+                revk = _rows(theta_full, list(range(k, 0, -1)))  # theta[k-d], d = 0..k-1
+                revk1 = _rows(theta_full, list(range(k - 1, -1, -1)))  # theta[k-d-1]
+                acc = _colsum(A[:k, :] * revk) + _colsum(B[:k, :] * revk1)
+            rows.append(acc)
+        gain = _cdm(self.series.gain)
+        pred = (E.T() @ (phi_ln * (gain @ Cx(ca.DM.ones(1, self.N))))) * Cx(F.T)
+        conv = _stack_rows(rows, self.N)
+        return theta_full - conv * dhat - pred
+
+    def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None) -> Cx:
+        """P1_n(tau_k), (K+1) x N.  Form A (plant variables, SPEC section 6) unless phidot_ln is
+        given, then form B: int gamma_n(s, tau) d_t phi_n dtau with d_t phi from the network."""
+        ser = self.series
+        E, F = arrays["E"], arrays["F"]
+        gain = _cdm(ser.gain)
+        ones = Cx(ca.DM.ones(1, self.N))
+        if phidot_ln is None:
+            sig = _cdm(ser.sigma) @ ones - Cx(ca.DM.ones(len(ser.sigma), 1)) @ Cx(ca.DM(self.mu).T)
+            drive = sig * phi_ln + (_cdm(ser.input_gain) @ ones) * (Cx(ca.DM.ones(len(ser.sigma), 1)) @ theta0)
+        else:
+            drive = phidot_ln
+        return (E.T() @ (drive * (gain @ ones))) * Cx(F.T)
+
+    def tau(self, h: Cx, p1: Cx):
+        """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval)."""
+        Mm = ca.DM(_mass_matrix(self.K))
+        re = ca.sum2(ca.sum1(h.re * ca.mtimes(Mm, p1.re)))
+        if h.im is not None and p1.im is not None:
+            re += ca.sum2(ca.sum1(h.im * ca.mtimes(Mm, p1.im)))
+        return -4.0 * np.pi * re
+
+    def network_rate(self, u: Cx) -> Cx:
+        """d_t phi on the interior rings from the network's central differences (equ-disu)."""
+        A, B0, B1 = self.chain.operator(self.N)
+        m = self.M - 2
+        vec = lambda x: ca.reshape(x.T, m * self.N, 1)  # noqa: E731  (ring-major)
+        ui = u[1:-1, :].map(vec)
+        u0 = u[0, :].map(lambda x: x.T)
+        u1 = u[self.M - 1, :].map(lambda x: x.T)
+        rate = _csp(A) @ ui + _csp(B0) @ u0 + _csp(B1) @ u1
+        rate = rate.map(lambda x: ca.reshape(x, self.N, m).T)
+        w = _cdm(self.weights[1:-1])
+        return rate * (w @ Cx(ca.DM.ones(1, self.N)))
+
+
+# ---------------------------------------------------------------------- Cx helpers
+
+
+def _cdm(x) -> Cx:
+    x = np.asarray(x)
+    if x.ndim == 1:
+        x = x.reshape(-1, 1)
+    if np.iscomplexobj(x) and np.any(x.imag != 0):
+        return Cx(ca.DM(np.ascontiguousarray(x.real)), ca.DM(np.ascontiguousarray(x.imag)))
+    return Cx(ca.DM(np.ascontiguousarray(np.real(x)).astype(float)))
+
+
+def _csp(mat) -> Cx:
+    """A scipy sparse matrix as Cx of sparse DM (DM.triplet sorts the entries)."""
+    mat = mat.tocoo()
+    n, m = mat.shape
+    part = lambda v: ca.DM.triplet(mat.row.tolist(), mat.col.tolist(), ca.DM(v), n, m)  # noqa: E731
+    data = np.asarray(mat.data)
+    if np.iscomplexobj(data) and np.any(data.imag != 0):
+        return Cx(part(data.real), part(data.imag))
+    return Cx(part(np.real(data)))
+
+
+def _colsum(x: Cx) -> Cx:
+    return Cx(ca.sum1(x.re), None if x.im is None else ca.sum1(x.im))
+
+
+def _rows(x: Cx, idx: list[int]) -> Cx:
+    return Cx(x.re[idx, :], None if x.im is None else x.im[idx, :])
+
+
+def _stack_rows(rows: list, N: int) -> Cx:
+    re, im, any_im = [], [], False
+    for r in rows:
+        if r is None:
+            re.append(ca.DM.zeros(1, N))
+            im.append(ca.DM.zeros(1, N))
+        else:
+            re.append(r.re)
+            im.append(r.im if r.im is not None else ca.DM.zeros(1, N))
+            any_im = any_im or r.im is not None
+    return Cx(ca.vertcat(*re), ca.vertcat(*im) if any_im else None)
+
+
+def _add_column0(X: Cx, col: Cx) -> Cx:
+    n, k = X.re.shape
+    pad = lambda c: ca.horzcat(c, ca.DM.zeros(n, k - 1))  # noqa: E731
+    return X + Cx(pad(col.re), None if col.im is None else pad(col.im))
+
+
+# ---------------------------------------------------------------------- Controller
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """One controller step, numpy: U at the leaders, Phi modes, tau, next Dh per field."""
+
+    U: dict
+    Phi: dict
+    tau: dict
+    dhat_next: dict
+
+
+class Controller:
+    """The delay-adaptive controller for both fields of a design.
+
+    kernels: "network" (network-exact, the default for the agent network) or "continuum".
+    """
+
+    def __init__(self, design: Design, kernels: str = "network"):
+        if kernels not in KERNEL_FAMILIES:
+            raise ValueError(f"kernels must be one of {KERNEL_FAMILIES}, got {kernels!r}")
+        self.design = design
+        self.family = kernels
+        g = design.grid
+        self.K = g.actuator_nodes - 1
+        self.laws = {
+            fs.name: FieldLaw(fs, g.M, g.N, self.K, kernels, design.delay.lower, g.tolerance) for fs in design.fields
+        }
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.design.grid.M, self.design.grid.N)
+
+    # ---------------------------------------------------------------- symbolic inputs
+    def _inputs(self):
+        M, N, K = self.design.grid.M, self.design.grid.N, self.K
+        x, y, z = (ca.MX.sym(n, M, N) for n in ("x", "y", "z"))
+        th_u_re, th_u_im, th_z_re, th_z_im = (ca.MX.sym(n, K, N) for n in ("vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im"))
+        dhat = ca.MX.sym("dhat", 2)
+        ts = ca.MX.sym("Ts")
+        return x, y, z, th_u_re, th_u_im, th_z_re, th_z_im, dhat, ts
+
+    def _positions(self, x, y, z) -> dict:
+        return {"u": Cx(x, y), "z": Cx(z)}
+
+    def _field_outputs(self, name: str, u: Cx, th: Cx, dhat, update: bool) -> dict:
+        law = self.laws[name]
+        arrays = law.kernel_arrays(dhat)
+        phi = law.phi(u)
+        Phi = law.control_law(arrays, dhat, phi, th)
+        U = (Phi @ _cdm(_idft_matrix(self.design.grid.N).T)) * (1.0 / complex(law.weights[-1]))
+        out = {"Phi": Phi, "U": U}
+        if update:
+            full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
+            phi_ln = law.modal_phi(phi)
+            h = law.transformation(arrays, dhat, phi_ln, full)
+            p1 = law.p1(arrays, phi_ln, full[0, :])
+            out.update(h=h, P1=p1, tau=law.tau(h, p1))
+        return out
+
+    @cached_property
+    def step_function(self) -> ca.Function:
+        """controller_step(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2], Ts)
+        -> (U_u_re, U_u_im, U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2])."""
+        x, y, z, a, b, c, d, dhat, ts = self._inputs()
+        pos = self._positions(x, y, z)
+        ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], True)
+        oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], True)
+        tau = ca.vertcat(ou["tau"], oz["tau"])
+        dl = self.design.delay
+        rho = self.design.adaptation.rho
+        if self.design.adaptation.estimate == "shared":
+            drive = ca.vertcat(tau[0] + tau[1], tau[0] + tau[1])
+        else:
+            drive = tau
+        nxt = []
+        for i in range(2):
+            step = rho * projection(dhat[i], drive[i], dl.lower, dl.upper) * ts
+            nxt.append(ca.fmin(ca.fmax(dhat[i] + step, dl.lower), dl.upper))
+        Uu, Uz, Pu, Pz = ou["U"], oz["U"], ou["Phi"], oz["Phi"]
+        return ca.Function(
+            "controller_step",
+            [x, y, z, a, b, c, d, dhat, ts],
+            [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt)],
+            ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat", "Ts"],
+            ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im", "tau", "dhat_next"],
+        )
+
+    @cached_property
+    def law_function(self) -> ca.Function:
+        """control_law(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2]) -> U and Phi only."""
+        x, y, z, a, b, c, d, dhat, _ = self._inputs()
+        pos = self._positions(x, y, z)
+        ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], False)
+        oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], False)
+        return ca.Function(
+            "control_law",
+            [x, y, z, a, b, c, d, dhat],
+            [*ou["U"].parts(), oz["U"].parts()[0], *ou["Phi"].parts(), *oz["Phi"].parts()],
+            ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat"],
+            ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
+        )
+
+    def field_function(self, name: str) -> ca.Function:
+        """Per-field diagnostics: (pos_re, pos_im, vt_re, vt_im, dhat) -> Phi, h, P1 (form A), P1 (form B), tau."""
+        cache = self.__dict__.setdefault("_field_fns", {})
+        if name in cache:
+            return cache[name]
+        law = self.laws[name]
+        M, N, K = self.design.grid.M, self.design.grid.N, self.K
+        pr, pi = ca.MX.sym("pos_re", M, N), ca.MX.sym("pos_im", M, N)
+        tr, ti = ca.MX.sym("vt_re", K, N), ca.MX.sym("vt_im", K, N)
+        dhat = ca.MX.sym("dhat")
+        u = Cx(pr, pi)
+        out = self._field_outputs(name, u, Cx(tr, ti), dhat, True)
+        arrays = law.kernel_arrays(dhat)
+        rate_ln = law.modal_phi(law.network_rate(u))
+        p1b = law.p1(arrays, law.modal_phi(law.phi(u)), None, phidot_ln=rate_ln)
+        fn = ca.Function(
+            f"field_{name}",
+            [pr, pi, tr, ti, dhat],
+            [*out["Phi"].parts(), *out["h"].parts(), *out["P1"].parts(), *p1b.parts(), out["tau"]],
+            ["pos_re", "pos_im", "vt_re", "vt_im", "dhat"],
+            ["Phi_re", "Phi_im", "h_re", "h_im", "P1_re", "P1_im", "P1B_re", "P1B_im", "tau"],
+        )
+        cache[name] = fn
+        return fn
+
+    # ---------------------------------------------------------------- numpy wrappers
+    def evaluate_field(self, name: str, positions, vartheta_modes, dhat: float) -> dict:
+        """Numpy diagnostics for one field: Phi (N), h and P1 (K+1 x N, both forms), tau."""
+        positions = np.asarray(positions, dtype=complex)
+        th = np.asarray(vartheta_modes, dtype=complex)
+        res = self.field_function(name)(positions.real, positions.imag, th.real, th.imag, float(dhat))
+        res = [np.asarray(r) for r in res]
+        out = {
+            "Phi": (res[0] + 1j * res[1]).ravel(),
+            "h": res[2] + 1j * res[3],
+            "P1": res[4] + 1j * res[5],
+            "P1_form_b": res[6] + 1j * res[7],
+            "tau": float(res[8].item()),
+        }
+        _check_finite(out)
+        return out
+
+    def step(self, x, y, z, vartheta_u, vartheta_z, dhat, sample_time: float) -> StepOutput:
+        """One controller step from numpy arrays; vartheta_* are K x N angular modes."""
+        vu = np.asarray(vartheta_u, dtype=complex)
+        vz = np.asarray(vartheta_z, dtype=complex)
+        dh = np.broadcast_to(np.asarray(dhat, dtype=float), (2,))
+        r = [np.asarray(v) for v in self.step_function(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time)]
+        out = StepOutput(
+            U={"u": (r[0] + 1j * r[1]).ravel(), "z": r[2].ravel()},
+            Phi={"u": (r[3] + 1j * r[4]).ravel(), "z": (r[5] + 1j * r[6]).ravel()},
+            tau={"u": float(r[7][0]), "z": float(r[7][1])},
+            dhat_next={"u": float(r[8][0]), "z": float(r[8][1])},
+        )
+        _check_finite({"U": out.U, "tau": out.tau, "dhat": out.dhat_next})
+        return out
+
+    @staticmethod
+    def actuator_modes(values_at_leaders) -> np.ndarray:
+        """Measured vartheta(tau_k, theta_j) (K x N) -> angular modes (K x N)."""
+        return to_angular_modes(np.asarray(values_at_leaders), axis=-1)
+
+    @property
+    def theta(self) -> np.ndarray:
+        return theta_grid(self.design.grid.N)
+
+
+def _check_finite(values: dict) -> None:
+    for k, v in values.items():
+        arr = np.asarray(list(v.values()) if isinstance(v, dict) else v, dtype=complex)
+        if not np.all(np.isfinite(arr)):
+            raise NumericalOverflow(f"controller output {k} is not finite (kernels beyond double precision?)")
