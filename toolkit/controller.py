@@ -203,10 +203,7 @@ class FieldLaw:
         A, B, F = arrays["A"], arrays["B"], arrays["F"]
         g = arrays["G1"].T() @ phi  # 1 x N, physical
         gamma_term = (g @ _cdm(_dft_matrix(self.N).T)) * Cx(F[:, K].T)
-        rev = Cx(
-            ca.vertcat(*[theta_hat.re[K - 1 - j, :] for j in range(K)]),
-            None if theta_hat.im is None else ca.vertcat(*[theta_hat.im[K - 1 - j, :] for j in range(K)]),
-        )  # rev[j] = theta_hat[K-1-j] = vartheta(tau_{K-1-j})
+        rev = _csp_dm(np.fliplr(np.eye(K))) @ theta_hat  # rev[j] = vartheta(tau_{K-1-j})
         At, Bt = A.T(), B.T()  # K x N, row d
         known = _colsum(At[1:, :] * rev[: K - 1, :]) + _colsum(Bt * rev)
         return (gamma_term + known * dhat) / (1.0 - At[0, :] * dhat)
@@ -217,19 +214,10 @@ class FieldLaw:
 
     def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx) -> Cx:
         """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
-        K = self.K
         A, B, E, F = arrays["A"].T(), arrays["B"].T(), arrays["E"], arrays["F"]
-        rows = []
-        for k in range(K + 1):
-            acc = None
-            if k > 0:
-                revk = _rows(theta_full, list(range(k, 0, -1)))  # theta[k-d], d = 0..k-1
-                revk1 = _rows(theta_full, list(range(k - 1, -1, -1)))  # theta[k-d-1]
-                acc = _colsum(A[:k, :] * revk) + _colsum(B[:k, :] * revk1)
-            rows.append(acc)
+        conv = _convolve(self.K, self.N, A, B, theta_full)
         gain = _cdm(self.series.gain)
         pred = (E.T() @ (phi_ln * (gain @ Cx(ca.DM.ones(1, self.N))))) * Cx(F.T)
-        conv = _stack_rows(rows, self.N)
         return theta_full - conv * dhat - pred
 
     def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None) -> Cx:
@@ -295,21 +283,32 @@ def _colsum(x: Cx) -> Cx:
     return Cx(ca.sum1(x.re), None if x.im is None else ca.sum1(x.im))
 
 
-def _rows(x: Cx, idx: list[int]) -> Cx:
-    return Cx(x.re[idx, :], None if x.im is None else x.im[idx, :])
+def _csp_dm(mat) -> Cx:
+    import scipy.sparse as sps
+
+    return _csp(sps.coo_matrix(mat))
 
 
-def _stack_rows(rows: list, N: int) -> Cx:
-    re, im, any_im = [], [], False
-    for r in rows:
-        if r is None:
-            re.append(ca.DM.zeros(1, N))
-            im.append(ca.DM.zeros(1, N))
-        else:
-            re.append(r.re)
-            im.append(r.im if r.im is not None else ca.DM.zeros(1, N))
-            any_im = any_im or r.im is not None
-    return Cx(ca.vertcat(*re), ca.vertcat(*im) if any_im else None)
+def _convolution_function(K: int) -> ca.Function:
+    """c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1]: the product integration of p_n against
+    a piecewise-linear vartheta on every node at once (one mode; real parts)."""
+    a, b, v = ca.SX.sym("a", K), ca.SX.sym("b", K), ca.SX.sym("v", K + 1)
+    rows = [ca.SX(0)]
+    for k in range(1, K + 1):
+        rows.append(sum(a[d] * v[k - d] + b[d] * v[k - d - 1] for d in range(k)))
+    return ca.Function("convolve", [a, b, v], [ca.vertcat(*rows)])
+
+
+def _convolve(K: int, N: int, A: Cx, B: Cx, v: Cx) -> Cx:
+    """Per-mode convolution (columns are modes), complex via four (or two) real ones."""
+    fn = _convolution_function(K).map(N)
+    out_re = fn(A.re, B.re, v.re)
+    out_im = fn(A.re, B.re, v.im) if v.im is not None else None
+    if A.im is not None:
+        out_re = out_re - fn(A.im, B.im, v.im) if v.im is not None else out_re
+        extra = fn(A.im, B.im, v.re)
+        out_im = extra if out_im is None else out_im + extra
+    return Cx(out_re, out_im)
 
 
 def _add_column0(X: Cx, col: Cx) -> Cx:
