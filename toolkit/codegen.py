@@ -45,20 +45,20 @@ from .design import Design
 __all__ = [
     "FUNCTIONS",
     "STRICT_FLAGS",
+    "BuildResult",
     "CodegenError",
     "CompilerNotFound",
     "CompilerWarning",
     "GenerateResult",
-    "BuildResult",
-    "controller_function",
-    "codegen_key",
-    "find_compiler",
-    "generate",
     "build",
-    "load",
+    "codegen_key",
     "compiled_controller",
+    "controller_function",
     "default_cache_dir",
     "example_inputs",
+    "find_compiler",
+    "generate",
+    "load",
 ]
 
 #: What can be generated: the full step (default) or the control law alone.
@@ -176,7 +176,7 @@ def _toolkit_version() -> str:
         from importlib.metadata import version
 
         return version("formation-toolkit")
-    except Exception:  # pragma: no cover - not installed
+    except ImportError:  # pragma: no cover - PackageNotFoundError: not installed
         return "0+unknown"
 
 
@@ -273,13 +273,13 @@ def _prepare_out_dir(out_dir: Path) -> None:
         if out_dir.exists() and not out_dir.is_dir():
             raise CodegenError("--out", f"{out_dir} exists and is not a directory")
         out_dir.parent.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=out_dir.parent, prefix=".probe.", delete=True)
-        probe.close()
-        if out_dir.exists():
-            probe = tempfile.NamedTemporaryFile(dir=out_dir, prefix=".probe.", delete=True)
-            probe.close()
+        for where in (out_dir.parent, out_dir) if out_dir.exists() else (out_dir.parent,):
+            with tempfile.NamedTemporaryFile(dir=where, prefix=".probe."):
+                pass
     except OSError as exc:
-        raise CodegenError("--out", f"cannot write to {out_dir} ({exc.strerror or exc.__class__.__name__})") from None
+        raise CodegenError(
+            "--out", f"cannot write to {out_dir} ({exc.strerror or exc.__class__.__name__})"
+        ) from None
 
 
 def _files_intact(out_dir: Path, stamp: dict) -> bool:
@@ -301,7 +301,7 @@ def _environment():
 
 
 def _shape(fn: ca.Function, i: int, out: bool) -> str:
-    r, c = (fn.size_out(i) if out else fn.size_in(i))
+    r, c = fn.size_out(i) if out else fn.size_in(i)
     return f"{r} x {c}"
 
 
@@ -341,7 +341,15 @@ def generate(
     if not force and old and old.get("key") == parts["key"] and _files_intact(out_dir, old):
         s = old["stats"]
         return GenerateResult(
-            out_dir, parts["key"], fname, False, s["c_bytes"], s["c_lines"], s["n_instructions"], 0.0, s["work"]
+            out_dir,
+            parts["key"],
+            fname,
+            False,
+            s["c_bytes"],
+            s["c_lines"],
+            s["n_instructions"],
+            0.0,
+            s["work"],
         )
 
     t0 = time.perf_counter()
@@ -357,7 +365,7 @@ def generate(
         c_path = tmp / f"{fname}.c"
         c_text = c_path.read_text(encoding="utf-8")
         work = _header_work(tmp / f"{fname}.h", fname)
-        io = lambda out, n: [  # noqa: E731
+        io = lambda out, n: [
             {"name": nm, "shape": _shape(fn, i, out), "doc": _IO_DOC.get(nm, "")} for i, nm in enumerate(n)
         ]
         context = dict(
@@ -407,7 +415,15 @@ def generate(
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return GenerateResult(
-        out_dir, parts["key"], fname, True, stats["c_bytes"], stats["c_lines"], stats["n_instructions"], seconds, work
+        out_dir,
+        parts["key"],
+        fname,
+        True,
+        stats["c_bytes"],
+        stats["c_lines"],
+        stats["n_instructions"],
+        seconds,
+        work,
     )
 
 
@@ -441,19 +457,25 @@ def find_compiler(cc: str | None = None) -> list[str]:
 
 def _run(cmd: list[str], cwd: Path, log: list[str]) -> float:
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, check=False, cwd=cwd, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
     log.append("$ " + " ".join(shlex.quote(c) for c in cmd) + "\n" + proc.stdout + proc.stderr)
     if proc.returncode != 0:
         (cwd / "build.log").write_text("\n".join(log), encoding="utf-8")
-        lines = [ln for ln in proc.stderr.splitlines() if "error" in ln] or proc.stderr.splitlines() or ["no output"]
+        lines = (
+            [ln for ln in proc.stderr.splitlines() if "error" in ln]
+            or proc.stderr.splitlines()
+            or ["no output"]
+        )
         raise CodegenError("build", f"{cmd[0]} failed: {lines[0].strip()} (full log in {cwd / 'build.log'})")
     return seconds
 
 
 def _compiler_version(cmd: list[str]) -> str:
     try:
-        out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=30).stdout
+        out = subprocess.run(
+            [*cmd, "--version"], check=False, capture_output=True, text=True, timeout=30
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return out.splitlines()[0] if out else "unknown"
