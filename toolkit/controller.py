@@ -37,7 +37,7 @@ from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes, from_angular_modes, theta_grid, to_angular_modes
 from .series import psi_function
 
-__all__ = ["FieldLaw", "Controller", "NumericalOverflow", "KERNEL_FAMILIES", "projection"]
+__all__ = ["KERNEL_FAMILIES", "Controller", "FieldLaw", "NumericalOverflow", "projection"]
 
 KERNEL_FAMILIES = ("network", "continuum")
 
@@ -246,7 +246,7 @@ class FieldLaw:
         """d_t phi on the interior rings from the network's central differences (equ-disu)."""
         A, B0, B1 = self.chain.operator(self.N)
         m = self.M - 2
-        vec = lambda x: ca.reshape(x.T, m * self.N, 1)  # noqa: E731  (ring-major)
+        vec = lambda x: ca.reshape(x.T, m * self.N, 1)
         ui = u[1:-1, :].map(vec)
         u0 = u[0, :].map(lambda x: x.T)
         u1 = u[self.M - 1, :].map(lambda x: x.T)
@@ -272,7 +272,7 @@ def _csp(mat) -> Cx:
     """A scipy sparse matrix as Cx of sparse DM (DM.triplet sorts the entries)."""
     mat = mat.tocoo()
     n, m = mat.shape
-    part = lambda v: ca.DM.triplet(mat.row.tolist(), mat.col.tolist(), ca.DM(v), n, m)  # noqa: E731
+    part = lambda v: ca.DM.triplet(mat.row.tolist(), mat.col.tolist(), ca.DM(v), n, m)
     data = np.asarray(mat.data)
     if np.iscomplexobj(data) and np.any(data.imag != 0):
         return Cx(part(data.real), part(data.imag))
@@ -313,7 +313,7 @@ def _convolve(K: int, N: int, A: Cx, B: Cx, v: Cx) -> Cx:
 
 def _add_column0(X: Cx, col: Cx) -> Cx:
     n, k = X.re.shape
-    pad = lambda c: ca.horzcat(c, ca.DM.zeros(n, k - 1))  # noqa: E731
+    pad = lambda c: ca.horzcat(c, ca.DM.zeros(n, k - 1))
     return X + Cx(pad(col.re), None if col.im is None else pad(col.im))
 
 
@@ -472,8 +472,8 @@ class Controller:
         out = StepOutput(
             U={"u": (r[0] + 1j * r[1]).ravel(), "z": r[2].ravel()},
             Phi={"u": (r[3] + 1j * r[4]).ravel(), "z": (r[5] + 1j * r[6]).ravel()},
-            tau={"u": float(r[7][0]), "z": float(r[7][1])},
-            dhat_next={"u": float(r[8][0]), "z": float(r[8][1])},
+            tau={"u": float(r[7].ravel()[0]), "z": float(r[7].ravel()[1])},
+            dhat_next={"u": float(r[8].ravel()[0]), "z": float(r[8].ravel()[1])},
         )
         _check_finite({"U": out.U, "tau": out.tau, "dhat": out.dhat_next})
         return out

@@ -41,7 +41,7 @@ def _mm(a, b):
 class Cx:
     """re + j im with either part possibly None (= 0)."""
 
-    __slots__ = ("re", "im")
+    __slots__ = ("im", "re")
 
     def __init__(self, re, im=None):
         self.re = re
@@ -49,7 +49,7 @@ class Cx:
 
     # --- construction -------------------------------------------------------------
     @staticmethod
-    def sym(kind, name: str, shape, complex_valued: bool) -> "Cx":
+    def sym(kind, name: str, shape, complex_valued: bool) -> Cx:
         """A symbolic input; kind is ca.SX or ca.MX."""
         re = kind.sym(name + "_re", *shape)
         im = kind.sym(name + "_im", *shape) if complex_valued else None

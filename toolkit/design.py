@@ -38,18 +38,18 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
+    "RESONANCE_TOL",
+    "AdaptationSpec",
+    "ConditionsSpec",
+    "DelaySpec",
+    "Design",
     "DesignError",
     "FieldParams",
     "FieldSpec",
-    "DelaySpec",
-    "AdaptationSpec",
     "GridSpec",
     "SimulationSpec",
-    "ConditionsSpec",
-    "Design",
     "load_design",
     "parse_design",
-    "RESONANCE_TOL",
 ]
 
 #: |sin(w)/w| below this (w = sqrt(lam' - n^2)) counts as resonance: no steady state.
@@ -194,7 +194,7 @@ class Design:
         """SHA-256 of the canonical plain-data form: changes exactly when the design does."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
-    def replace(self, **changes) -> "Design":
+    def replace(self, **changes) -> Design:
         """A copy with top-level parts replaced, validated again."""
         new = dataclasses.replace(self, **changes)
         validate(new)
@@ -360,13 +360,13 @@ def load_design(path) -> Design:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise DesignError("(file)", f"{path}: no such file") from None
+        raise DesignError("(file)", "no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise DesignError("(file)", f"{path}: cannot read ({exc.__class__.__name__})") from None
+        raise DesignError("(file)", f"cannot read ({exc.__class__.__name__})") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise DesignError("(toml)", f"{path}: malformed TOML: {exc}") from None
+        raise DesignError("(toml)", f"malformed TOML: {exc}") from None
     return parse_design(doc, source=str(path))
 
 

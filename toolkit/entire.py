@@ -19,11 +19,11 @@ import numpy as np
 import scipy.special as sp
 
 __all__ = [
+    "bessel_series_coefficients",
+    "cos_w",
     "i1_over_w",
     "j1_over_w",
-    "cos_w",
     "sin_w_over_w",
-    "bessel_series_coefficients",
 ]
 
 _EPS = np.finfo(float).eps

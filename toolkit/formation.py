@@ -24,7 +24,7 @@ from .design import FieldParams, GridSpec
 from .entire import cos_w, sin_w_over_w
 from .network import Chain, angular_eigenvalues, angular_modes, s_grid, theta_grid
 
-__all__ = ["continuum_mode", "continuum_formation", "network_formation", "FormationPair", "formation_pair"]
+__all__ = ["FormationPair", "continuum_formation", "continuum_mode", "formation_pair", "network_formation"]
 
 
 def continuum_mode(params: FieldParams, n: int, s) -> np.ndarray:

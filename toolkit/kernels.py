@@ -46,7 +46,7 @@ from .entire import i1_over_w, j1_over_w, sin_w_over_w
 from .network import Chain, angular_eigenvalues, angular_modes, s_grid, sine_basis
 from .series import flux_series, sine_series
 
-__all__ = ["KernelSeries", "Kernels", "NetworkKernels", "KernelError", "series_function"]
+__all__ = ["KernelError", "KernelSeries", "Kernels", "NetworkKernels", "series_function"]
 
 
 class KernelError(ValueError):
@@ -73,7 +73,7 @@ class KernelSeries:
         arrays = (self.sigma, self.gain, self.inverse_gain, self.input_gain)
         return any(np.any(np.imag(a) != 0) for a in arrays) or complex(self.c).imag != 0
 
-    def truncated(self, terms: int) -> "KernelSeries":
+    def truncated(self, terms: int) -> KernelSeries:
         t = min(terms, self.terms)
         return KernelSeries(
             self.c, self.wavenumber[:t], self.sigma[:t], self.gain[:t], self.inverse_gain[:t], self.input_gain[:t]
@@ -208,16 +208,33 @@ class _SeriesKernels:
         return float(np.max(np.real(self.full_series.sigma))) - self.mu(n)
 
 
+def _sine_coefficient(c: complex, i, sign: float) -> np.ndarray:
+    """-sign * w sin(sqrt(w^2 - sign c))/sqrt(w^2 - sign c), w = i pi, without cancellation.
+
+    For w^2 >> |c|, sqrt(w^2 - sign c) = w - delta with delta = sign c/(w + sqrt(w^2 - sign c)),
+    and sin(i pi - delta) = (-1)^{i+1} sin(delta): evaluating sin of the small delta keeps full
+    relative precision where sin of the large argument would lose eps * w / |delta| of it.
+    """
+    i = np.asarray(i)
+    w = i.astype(float) * np.pi
+    x = w * w - sign * c
+    direct = -sign * w * sin_w_over_w(x)
+    root = np.sqrt(x + 0j)
+    big = np.abs(x) > 4.0 * abs(c) + 1.0
+    delta = sign * c / (w + np.where(big, root, 1.0))
+    parity = np.where(i % 2 == 0, 1.0, -1.0)
+    stable = sign * w * parity * np.sin(delta) / np.where(big, root, 1.0)
+    return np.where(big, stable, direct)
+
+
 def kappa_closed_form(c: complex, i) -> np.ndarray:
     """kappa_i = -i pi sin(sqrt(i^2 pi^2 - c))/sqrt(i^2 pi^2 - c)."""
-    w = np.asarray(i, dtype=float) * np.pi
-    return -w * sin_w_over_w(w * w - c)
+    return _sine_coefficient(complex(c), i, 1.0)
 
 
 def ell_closed_form(c: complex, i) -> np.ndarray:
     """ell_i = i pi sin(sqrt(i^2 pi^2 + c))/sqrt(i^2 pi^2 + c)."""
-    w = np.asarray(i, dtype=float) * np.pi
-    return w * sin_w_over_w(w * w + c)
+    return _sine_coefficient(complex(c), i, -1.0)
 
 
 class Kernels(_SeriesKernels):

@@ -31,14 +31,14 @@ import numpy as np
 import scipy.sparse as sps
 
 __all__ = [
-    "s_grid",
-    "theta_grid",
-    "angular_modes",
-    "angular_eigenvalues",
-    "to_angular_modes",
-    "from_angular_modes",
-    "sine_basis",
     "Chain",
+    "angular_eigenvalues",
+    "angular_modes",
+    "from_angular_modes",
+    "s_grid",
+    "sine_basis",
+    "theta_grid",
+    "to_angular_modes",
 ]
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from .cx import Cx
 
-__all__ = ["psi0", "psi1", "sine_series", "flux_series", "psi_function"]
+__all__ = ["flux_series", "psi0", "psi1", "psi_function", "sine_series"]
 
 _TAYLOR_TERMS = 18
 

@@ -1,0 +1,273 @@
+"""Control law, transformation, P1 and update law: against independent numpy references built
+on the public kernel API, the exact exponential-sum transformation, and their own identities."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.controller import Controller, NumericalOverflow
+from toolkit.design import load_design
+from toolkit.network import from_angular_modes, to_angular_modes
+from toolkit.transform import ExpSum, forward_transport
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _design(name):
+    return load_design(ROOT / "designs" / f"{name}.toml")
+
+
+@pytest.fixture(scope="module", params=[("lam10-delay2", "network"), ("complex-spiral", "network"),
+                                        ("complex-spiral", "continuum")], ids=lambda p: f"{p[0]}-{p[1]}")
+def setup(request):
+    name, family = request.param
+    d = _design(name)
+    return d, Controller(d, family)
+
+
+def _consistent_data(ctrl: Controller, field: str, seed=0, scale=0.05):
+    """Positions near the formation with leaders at s=0 in place, and an actuator state whose
+    tau = 0 node equals the leader error at s = 1 (phi(1) = vartheta(0))."""
+    d = ctrl.design
+    law = ctrl.laws[field]
+    M, N, K = d.grid.M, d.grid.N, ctrl.K
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 1, M)[:, None]
+    th = ctrl.theta[None, :]
+    cplx = 1j if field == "u" else 0.0
+    e = scale * (np.sin(np.pi * s) * np.cos(th + rng.uniform()) + s * (1 + cplx) * np.sin(2 * th) + s**2)
+    pos = law.formation + e
+    tau = np.arange(K)[:, None] / K
+    act = scale * (np.cos(3 * tau + th) + cplx * tau * np.sin(th) + 0.3 * rng.standard_normal((K, N))) + 0j
+    act[0] = (pos[-1] - law.formation[-1]) * law.weights[-1]
+    return pos, to_angular_modes(act, axis=1)
+
+
+def test_h_vanishes_at_tau_1(setup):
+    """h(1) = 0: the implicit law is solved exactly (the defining property of equ-controller)."""
+    d, ctrl = setup
+    for field in ("u", "z"):
+        pos, vt = _consistent_data(ctrl, field)
+        out = ctrl.evaluate_field(field, pos, vt, d.delay.true)
+        scale = np.max(np.abs(out["h"]))
+        assert np.max(np.abs(out["h"][-1])) <= 1e-10 * scale
+        assert np.allclose(out["h"][-1], 0 * out["Phi"], atol=1e-10 * scale)
+
+
+@pytest.mark.parametrize("name", ["lam10-delay2", "complex-spiral", "lam14-delay1"])
+def test_p1_two_forms_agree_network(name):
+    """P1 in plant variables vs int gamma d_t phi with d_t phi from the network stencil."""
+    d = _design(name)
+    ctrl = Controller(d, "network")
+    for field in ("u", "z"):
+        pos, vt = _consistent_data(ctrl, field, seed=1)
+        out = ctrl.evaluate_field(field, pos, vt, 0.5 * (d.delay.lower + d.delay.upper))
+        err = np.max(np.abs(out["P1"] - out["P1_form_b"])) / np.max(np.abs(out["P1"]))
+        assert err <= 1e-8
+
+
+def test_real_coefficients_decouple_x_and_y():
+    d = _design("lam10-delay2")
+    ctrl = Controller(d, "network")
+    pos, vt = _consistent_data(ctrl, "u", seed=2)
+    law = ctrl.laws["u"]
+    pos_x = law.formation + (pos - law.formation).real  # e_y = 0
+    vt_x = to_angular_modes(from_angular_modes(vt, axis=1).real, axis=1)
+    out = ctrl.evaluate_field("u", pos_x, vt_x, 2.0)
+    U = from_angular_modes(out["Phi"][None, :], axis=1)[0]
+    assert np.max(np.abs(U.imag)) <= 1e-12 * np.max(np.abs(U.real))
+    # and the law on x + j y is law(x) + j law(y)
+    pos_y = law.formation + 1j * (pos - law.formation).imag
+    vt_y = to_angular_modes(1j * from_angular_modes(vt, axis=1).imag, axis=1)
+    both = ctrl.evaluate_field("u", pos, vt, 2.0)["Phi"]
+    parts = out["Phi"] + ctrl.evaluate_field("u", pos_y, vt_y, 2.0)["Phi"]
+    assert np.max(np.abs(both - parts)) <= 1e-12 * np.max(np.abs(both))
+
+
+def test_complex_coefficients_couple_x_and_y():
+    d = _design("complex-spiral")
+    ctrl = Controller(d, "network")
+    pos, vt = _consistent_data(ctrl, "u", seed=2)
+    law = ctrl.laws["u"]
+    pos_x = law.formation + (pos - law.formation).real
+    vt_x = to_angular_modes(from_angular_modes(vt, axis=1).real, axis=1)
+    U = from_angular_modes(ctrl.evaluate_field("u", pos_x, vt_x, 0.5)["Phi"][None, :], axis=1)[0]
+    assert np.max(np.abs(U.imag)) > 1e-3 * np.max(np.abs(U.real))
+
+
+def _graded_integral(fn, a, b, nodes=24, levels=40):
+    """int_a^b fn(x) dx, geometrically graded towards x = a (stiff exponentials near x = 0)."""
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    edges = [a] + [a + (b - a) * 2.0 ** (-k) for k in range(levels, -1, -1)] if a == 0 else [a, b]
+    total = 0.0
+    for lo, hi in itertools.pairwise(edges):
+        t = (x + 1) * (hi - lo) / 2 + lo
+        total = total + np.sum(w * (hi - lo) / 2 * fn(t))
+    return total
+
+
+@pytest.mark.parametrize("name", ["lam10-delay2", "complex-spiral"])
+def test_control_law_against_kernel_api(name):
+    """Phi_n from the controller = the law assembled from NetworkKernels.gamma/.p, with the
+    p-integral done by graded Gauss-Legendre quadrature (independent of series.psi0/psi1)."""
+    d = _design(name)
+    ctrl = Controller(d, "network")
+    field = "u"
+    law = ctrl.laws[field]
+    pos, vt = _consistent_data(ctrl, field, seed=3)
+    dhat = d.delay.true * 1.1
+    out = ctrl.evaluate_field(field, pos, vt, dhat)
+    kern = law.kernels
+    M, K = d.grid.M, ctrl.K
+    h = 1.0 / (M - 1)
+    s_int = np.arange(1, M - 1) * h
+    phi = (pos[1:-1] - law.formation[1:-1]) * law.weights[1:-1, None]
+    phi_n = to_angular_modes(phi, axis=1)
+    tau = np.arange(K + 1) / K
+    for j, n in enumerate(kern.modes[:6]):
+        gamma_term = h * np.sum(kern.gamma(1.0, s_int, n, dhat) * phi_n[:, j])
+
+        def P(x):  # p_n(1, 1 - x) = p_n(x, 0): the kernel depends on s - tau only
+            return kern.p(x, 0.0 * x, n, dhat)
+
+        weights = []
+        for k in range(K + 1):
+            xk = 1.0 - tau[k]  # node k sits at x = 1 - tau_k
+            total = 0.0
+            for lo, hi in ((xk - 1.0 / K, xk), (xk, xk + 1.0 / K)):
+                if lo < -1e-12 or hi > 1 + 1e-12:
+                    continue
+                lo = 0.0 if abs(lo) < 1e-12 else lo  # grade the stiff cell next to x = 0
+                hi = min(hi, 1.0)
+                total += _graded_integral(lambda x: P(x) * np.clip(1 - np.abs(x - xk) * K, 0, None), lo, hi)
+            weights.append(total)
+        weights = np.array(weights)
+        known = np.sum(weights[:K] * vt[:, j])
+        ref = (gamma_term + dhat * known) / (1 - dhat * weights[K])
+        assert abs(out["Phi"][j] - ref) <= 1e-9 * max(1.0, abs(ref)), (n, out["Phi"][j], ref)
+
+
+def test_transformation_converges_to_exact_reference():
+    """h at the actuator nodes vs the exact exponential-sum transformation: O(Delta^2) in K."""
+    import copy
+
+    import tomllib
+
+    doc = tomllib.loads((ROOT / "designs" / "complex-spiral.toml").read_text())
+    errs = []
+    rng = np.random.default_rng(5)
+    rates = rng.uniform(-2, 2, 3) + 1j * rng.uniform(-3, 3, 3)
+    amps = rng.standard_normal(3) + 1j * rng.standard_normal(3)
+    for nodes in (11, 21, 41):
+        dd = copy.deepcopy(doc)
+        dd["grid"]["actuator_nodes"] = nodes
+        from toolkit.design import parse_design
+
+        d = parse_design(dd)
+        ctrl = Controller(d, "network")
+        law = ctrl.laws["u"]
+        K = ctrl.K
+        n_idx = 2
+        pos, _ = _consistent_data(ctrl, "u", seed=6)
+        phi = (pos[1:-1] - law.formation[1:-1]) * law.weights[1:-1, None]
+        phi_n = to_angular_modes(phi, axis=1)
+        theta = ExpSum(amps, rates)
+        tau = np.arange(K + 1) / K
+        vt = np.zeros((K, d.grid.N), dtype=complex)
+        vt[:, n_idx] = theta(tau[:K])
+        # the exact reference needs vartheta(1) = Phi: use the controller's own Phi for node K
+        out = ctrl.evaluate_field("u", pos, vt, 0.6)
+        series = law.series
+        mu = float(law.mu[n_idx])
+        S = law.projector
+        exact_theta = ExpSum(np.concatenate([amps, [0]]), np.concatenate([rates, [0]]))
+        h_exact = forward_transport(series, mu, 0.6, S @ phi_n[:, n_idx], exact_theta)(tau[:-1])
+        errs.append(np.max(np.abs(out["h"][:-2, n_idx] - h_exact[:-1])) / np.max(np.abs(h_exact)))
+    rate = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(rate > 1.7), (errs, rate)
+
+
+def test_continuum_singular_weight_against_richardson():
+    """The continuum law's last-cell weight (explicit terms + closed-form tail) against explicit
+    partial sums with 10k/20k/40k terms, Richardson-extrapolated in 1/I."""
+    d = _design("lam14-delay1")
+    ctrl = Controller(d, "continuum")
+    law = ctrl.laws["u"]
+    import casadi as ca
+
+    dh = ca.MX.sym("dh")
+    arrays = law.kernel_arrays(dh)
+    fn = ca.Function("w", [dh], [arrays["A"].re, arrays["B"].re])
+    dhat = 0.8
+    A, B = (np.asarray(x) for x in fn(dhat))
+    K = ctrl.K
+    delta = 1.0 / K
+    c = complex(d.u.lam_prime).real
+    from toolkit.kernels import kappa_closed_form
+
+    def partial(I, n):
+        i = np.arange(1, I + 1)
+        w = i * np.pi
+        ci = 2 * w * np.where(i % 2 == 1, 1, -1) * kappa_closed_form(c, i).real
+        z = dhat * delta * (c - w * w - float(law.mu[n]))
+        psi0 = (np.expm1(z) - z) / z**2
+        psi1 = (np.exp(z) * (z - 1) + 1) / z**2
+        return np.sum(ci * delta * psi0), np.sum(ci * delta * psi1)
+
+    for n in (0, 3):
+        s1, s2, s4 = (np.array(partial(I, n)) for I in (10_000, 20_000, 40_000))
+        r1, r2 = 2 * s2 - s1, 2 * s4 - s2  # remove the 1/I term
+        ref = (4 * r2 - r1) / 3  # and the 1/I^2 term
+        assert abs(A[n, 0] - ref[0]) <= 1e-9 * abs(ref[0])
+        assert abs(B[n, 0] - ref[1]) <= 1e-9 * abs(ref[1])
+
+
+def test_projection_at_both_bounds():
+    import casadi as ca
+
+    from toolkit.controller import projection
+
+    lo, hi = 0.1, 4.0
+    f = ca.Function("p", [d := ca.SX.sym("d"), t := ca.SX.sym("t")], [projection(d, t, lo, hi)])
+    assert float(f(lo, -1.0)) == 0.0 and float(f(lo, 1.0)) == 1.0
+    assert float(f(hi, 1.0)) == 0.0 and float(f(hi, -1.0)) == -1.0
+    assert float(f(2.0, -3.0)) == -3.0 and float(f(2.0, 3.0)) == 3.0
+
+
+def test_update_law_stays_inside_bounds():
+    d = _design("lam10-delay2")
+    ctrl = Controller(d, "network")
+    pos, vt = _consistent_data(ctrl, "u", seed=7, scale=0.5)
+    _, vz = _consistent_data(ctrl, "z", seed=8, scale=0.5)
+    lo, hi = d.delay.lower, d.delay.upper
+    for dh in (lo, hi, 0.5 * (lo + hi)):
+        for ts in (1e-3, 1e3, 1e9):  # huge steps overshoot without the clip
+            out = ctrl.step(pos.real, pos.imag, ctrl.laws["z"].formation.real + 0.1, vt, vz, dh, ts)
+            for v in out.dhat_next.values():
+                assert lo <= v <= hi
+            tau = out.tau["u"] + out.tau["z"]
+            if dh == lo and tau < 0 or dh == hi and tau > 0:
+                assert out.dhat_next["u"] == dh
+            if ts == 1e9 and lo < dh < hi:
+                assert out.dhat_next["u"] in (lo, hi)
+
+
+def test_overflow_is_reported_not_nan():
+    d = _design("lam10-delay2")
+    ctrl = Controller(d, "network")
+    pos, vt = _consistent_data(ctrl, "u")
+    big = np.full_like(pos, 1e300) + pos
+    with pytest.raises(NumericalOverflow):
+        ctrl.evaluate_field("u", big, vt * 1e300, 2.0)
+
+
+def test_paper_design_outputs_are_finite():
+    d = _design("paper")
+    ctrl = Controller(d, "network")
+    pos, vt = _consistent_data(ctrl, "u")
+    out = ctrl.evaluate_field("u", pos, vt, d.delay.upper)
+    assert np.all(np.isfinite(out["Phi"])) and np.max(np.abs(out["Phi"])) > 1e10  # kernels ~ exp(80)

@@ -1,0 +1,151 @@
+"""Design files: the shipped designs load; a catalogue of malformed designs is rejected with a
+one-line message naming the key, and the CLI exits with code 2 without a traceback."""
+
+from __future__ import annotations
+
+import copy
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import tomllib
+
+from toolkit.design import DesignError, load_design, parse_design
+
+ROOT = Path(__file__).resolve().parents[1]
+DESIGNS = sorted((ROOT / "designs").glob("*.toml"))
+PAPER = tomllib.loads((ROOT / "designs" / "paper.toml").read_text())
+
+
+def test_shipped_designs_load():
+    assert len(DESIGNS) >= 3
+    names = {load_design(p).name for p in DESIGNS}
+    assert len(names) == len(DESIGNS)
+
+
+def test_paper_design_is_section_6():
+    d = load_design(ROOT / "designs" / "paper.toml")
+    assert (d.delay.true, d.delay.lower, d.delay.upper, d.delay.initial_estimate) == (2.0, 0.1, 4.0, 4.0)
+    assert d.adaptation.rho == 0.05 and (d.grid.M, d.grid.N) == (51, 50)
+    assert d.u.target.lam == 30 and d.z.target.lam == 20 and d.u.target.beta == 1 and d.z.target.beta == 1
+    assert dict(d.u.initial.f) == {1: -1, -2: 1} and dict(d.u.initial.g) == {1: 1, -2: -1}
+    assert dict(d.u.target.f) == {1: 1} and dict(d.z.target.g) == {0: 1.3} and dict(d.z.target.f) == {}
+    assert dict(d.z.initial.f) == {0: -1.9} and dict(d.z.initial.g) == {0: 1.9}
+
+
+def test_digest_changes_with_design():
+    d = load_design(ROOT / "designs" / "paper.toml")
+    doc = copy.deepcopy(PAPER)
+    doc["adaptation"]["rho"] = 0.06
+    assert parse_design(doc).digest() != d.digest()
+    assert parse_design(copy.deepcopy(PAPER)).digest() == d.digest()
+
+
+def _set(path, value):
+    def edit(doc):
+        node = doc
+        keys = path.split(".")
+        for k in keys[:-1]:
+            node = node[k]
+        if value is _DELETE:
+            del node[keys[-1]]
+        else:
+            node[keys[-1]] = value
+
+    return edit
+
+
+_DELETE = object()
+
+
+def _both(*edits):
+    def edit(doc):
+        for e in edits:
+            e(doc)
+
+    return edit
+
+
+_NET_RESONANT = (2.0 - 2.0 * math.cos(math.pi / 50)) * 50**2  # sigma_1 = 0 on the 51-ring chain
+
+# (id, edit of the paper design, key the error must name)
+CATALOGUE = [
+    ("missing-delay-table", _set("delay", _DELETE), "delay"),
+    ("missing-lower", _set("delay.lower", _DELETE), "delay.lower"),
+    ("unknown-top-key", _set("controller", {"x": 1}), "controller"),
+    ("unknown-grid-key", _set("grid.P", 3), "grid.P"),
+    ("M-as-string", _set("grid.M", "51"), "grid.M"),
+    ("M-as-float", _set("grid.M", 51.5), "grid.M"),
+    ("upper-infinite", _set("delay.upper", math.inf), "delay.upper"),
+    ("rho-nan", _set("adaptation.rho", math.nan), "adaptation.rho"),
+    ("lower-above-upper", _set("delay.lower", 5.0), "delay.lower"),
+    ("true-outside", _set("delay.true", 4.5), "delay.true"),
+    ("estimate-outside", _set("delay.initial_estimate", 0.05), "delay.initial_estimate"),
+    ("rho-one", _set("adaptation.rho", 1.0), "adaptation.rho"),
+    ("rho-zero", _set("adaptation.rho", 0.0), "adaptation.rho"),
+    ("M-too-small", _set("grid.M", 3), "grid.M"),
+    ("N-too-small", _set("grid.N", 2), "grid.N"),
+    ("resonant-u", _set("u.lam", 1.25 + math.pi**2), "u.lam"),  # lam' - 1 = pi^2 with beta = 1
+    ("resonant-initial-z", _set("z.initial.lam", math.pi**2), "z.initial.lam"),
+    ("resonant-network", _both(_set("z.lam", _NET_RESONANT), _set("z.beta", 0.0)), "grid.M"),
+    ("z-complex-lam", _set("z.lam", "1+2j"), "z.lam"),
+    ("z-not-real-profile", _set("z.f", {"1": 1.0}), "z.f.1"),
+    ("fourier-key-not-int", _set("u.f", {"a": 1}), "u.f.a"),
+    ("mode-beyond-nyquist", _set("u.g", {"30": 1}), "u.g.30"),
+    ("estimate-mode", _set("adaptation.estimate", "both"), "adaptation.estimate"),
+    ("sample-time-above-delay", _set("simulation.sample_time", 0.2), "simulation.sample_time"),
+    ("negative-lower", _set("delay.lower", -0.1), "delay.lower"),
+    ("bad-complex-string", _set("u.beta", "1+-j"), "u.beta"),
+    ("loose-tolerance", _set("grid.tolerance", 0.1), "grid.tolerance"),
+    ("missing-initial", _set("u.initial", _DELETE), "u.initial"),
+    ("beta-too-large-for-M", _set("u.beta", 200.0), "grid.M"),
+    ("negative-override", _set("conditions", {"L1": -1.0}), "conditions.L1"),
+    ("name-empty", _set("name", ""), "name"),
+    ("bool-as-number", _set("delay.true", True), "delay.true"),
+]
+
+
+@pytest.mark.parametrize("edit,key", [(e, k) for _, e, k in CATALOGUE], ids=[i for i, _, _ in CATALOGUE])
+def test_catalogue_rejected_with_key(edit, key):
+    doc = copy.deepcopy(PAPER)
+    edit(doc)
+    with pytest.raises(DesignError) as info:
+        parse_design(doc)
+    assert info.value.key == key, str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_catalogue_is_large_enough():
+    assert len(CATALOGUE) >= 15
+
+
+def _write(tmp_path, text) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["name = [unclosed", (ROOT / "designs" / "paper.toml").read_text().replace("rho = 0.05", "rho = 1.5")],
+    ids=["malformed-toml", "rho-out-of-range"],
+)
+def test_cli_bad_design_exit_2_one_line(tmp_path, text):
+    path = _write(tmp_path, text)
+    r = subprocess.run([sys.executable, "-m", "toolkit.cli", "check", str(path)], capture_output=True, text=True, check=False)
+    assert r.returncode == 2
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "Traceback" not in r.stderr
+
+
+def test_cli_missing_file_exit_2(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "toolkit.cli", "check", str(tmp_path / "nope.toml")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 2 and "no such file" in r.stderr and len(r.stderr.strip().splitlines()) == 1
