@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -67,7 +67,9 @@ COEFFICIENTS: tuple[CoefficientInfo, ...] = (
     CoefficientInfo("m_ts", "||d_ts m||^2", True),
     CoefficientInfo("m_tth", "||d_tth m||^2", True),
     CoefficientInfo("lap_m_t", "||Lap d_t m||^2", False),
-    CoefficientInfo("h", "||h||^2 + ||d_s h||^2 + ||d_th h||^2 + ||Lap h||^2 + ||d_sthth h||^2 + ||d_ssth h||^2", True),
+    CoefficientInfo(
+        "h", "||h||^2 + ||d_s h||^2 + ||d_th h||^2 + ||Lap h||^2 + ||d_sthth h||^2 + ||d_ssth h||^2", True
+    ),
     CoefficientInfo("h0", "||h(0)||^2", True),
     CoefficientInfo("h0_s", "||d_s h(0)||^2", False),
     CoefficientInfo("h0_th", "||d_th h(0)||^2", False),
@@ -107,24 +109,28 @@ def coefficient_parts(sigma, b1, b2, D) -> list[tuple]:
     ]
 
 
-@lru_cache(maxsize=None)
+@cache
 def coefficient_function() -> ca.Function:
     """CasADi Function (sigma[14], b1, b2, D) -> (pos[17], neg[17]) of (equ-P11-adp)."""
     sigma, b1, b2, D = ca.SX.sym("sigma", 14), ca.SX.sym("b1"), ca.SX.sym("b2"), ca.SX.sym("D")
     parts = coefficient_parts(sigma, b1, b2, D)
     pos = ca.vertcat(*[p for p, _ in parts])
     neg = ca.vertcat(*[n for _, n in parts])
-    return ca.Function("vdot1_coefficients", [sigma, b1, b2, D], [pos, neg], ["sigma", "b1", "b2", "D"], ["pos", "neg"])
+    return ca.Function(
+        "vdot1_coefficients", [sigma, b1, b2, D], [pos, neg], ["sigma", "b1", "b2", "D"], ["pos", "neg"]
+    )
 
 
-@lru_cache(maxsize=None)
+@cache
 def _affine_function() -> ca.Function:
     """(sigma, D) -> (P0, P1, N1, N2, dN1/dD, dN2/dD): pos = P0 + P1 b1, neg = N1(D) b1 + N2(D) b2.
 
     Raises if the expressions are not of that form (structural check on the CasADi graph).
     """
     f = coefficient_function()
-    sigma, b1, b2, D = (ca.SX.sym(n, *sh) for n, sh in (("sigma", (14, 1)), ("b1", (1, 1)), ("b2", (1, 1)), ("D", (1, 1))))
+    sigma, b1, b2, D = (
+        ca.SX.sym(n, *sh) for n, sh in (("sigma", (14, 1)), ("b1", (1, 1)), ("b2", (1, 1)), ("D", (1, 1)))
+    )
     pos, neg = f(sigma, b1, b2, D)
     b = ca.vertcat(b1, b2)
     for name, e in (("pos", pos), ("neg", neg)):
@@ -141,9 +147,7 @@ def _affine_function() -> ca.Function:
     p0 = ca.substitute(pos, ca.vertcat(b1, b2), ca.DM.zeros(2))
     p1 = ca.jacobian(pos, b1)
     n1, n2 = ca.jacobian(neg, b1), ca.jacobian(neg, b2)
-    return ca.Function(
-        "affine_parts", [sigma, D], [p0, p1, n1, n2, ca.jacobian(n1, D), ca.jacobian(n2, D)]
-    )
+    return ca.Function("affine_parts", [sigma, D], [p0, p1, n1, n2, ca.jacobian(n1, D), ca.jacobian(n2, D)])
 
 
 def _check_delay(d_lo: float, d_hi: float) -> None:
@@ -177,7 +181,9 @@ class ConditionSet:
         self.delays = np.sort(d_lo + (d_hi - d_lo) * (1 - np.cos(np.pi * k / (len(k) - 1))) / 2)
         self.delays[0], self.delays[-1] = d_lo, d_hi
         fn = _affine_function().map(len(self.delays))
-        out = [np.asarray(v) for v in fn(ca.repmat(ca.DM(self.sigma), 1, len(self.delays)), self.delays[None, :])]
+        out = [
+            np.asarray(v) for v in fn(ca.repmat(ca.DM(self.sigma), 1, len(self.delays)), self.delays[None, :])
+        ]
         self.p0, self.p1 = out[0][:, 0], out[1][:, 0]
         self.n1, self.n2, dn1, dn2 = out[2], out[3], out[4], out[5]
         tol = 1e-12 * (np.abs(dn1).max() + np.abs(dn2).max() + 1.0)
@@ -211,9 +217,9 @@ class ConditionSet:
         out = np.empty((len(COEFFICIENTS),) + b1.shape)
         for j, i in enumerate(self.worst_index):
             if i is None:
-                out[j] = np.max(self.n1[j][:, None] * b1.ravel() + self.n2[j][:, None] * b2.ravel(), axis=0).reshape(
-                    b1.shape
-                )
+                out[j] = np.max(
+                    self.n1[j][:, None] * b1.ravel() + self.n2[j][:, None] * b2.ravel(), axis=0
+                ).reshape(b1.shape)
             else:
                 out[j] = self.n1[j, i] * b1 + self.n2[j, i] * b2
         return out
@@ -237,7 +243,7 @@ class ConditionSet:
         b1, b2 = np.broadcast_arrays(np.asarray(b1, float), np.asarray(b2, float))
         ok = (b1 > 0) & (b2 > 0)
         r = self.ratios(np.where(ok, b1, 1.0), np.where(ok, b2, 1.0))
-        return ok & np.all(r < 1.0 - margin if margin == 0 else r <= 1.0 - margin, axis=0)
+        return ok & np.all((r < 1.0) & (r <= 1.0 - margin), axis=0)
 
     def kappa1(self, b1, b2):
         """kappa1 = the least coefficient of a V2 term (equ-V0-ada): -sum c_j N_j <= -kappa1 V2."""
@@ -248,16 +254,34 @@ class ConditionSet:
     def sigma_feasible(self, margin: float = 0.0) -> bool:
         """The sigma-only conditions (coefficients b1 * (const - ...)) hold."""
         only = self.p0 == 0
-        return bool(np.all(self.n1[only].max(axis=1) <= (1 - margin) * self.p1[only] * (1 - 1e-15)))
+        r = self.n1[only].max(axis=1) / self.p1[only]
+        return bool(np.all((r < 1.0) & (r <= 1.0 - margin)))
 
     def b1_bound(self, margin: float = 0.0) -> float:
         """sup b1 over admissible (b1, b2 -> 0+); 0 when sigma is inadmissible."""
+        return float(self.b1_bound_at(np.zeros(1), margin)[0])
+
+    def _rows(self):
+        """(j, column) pairs at which a coefficient's worst case may sit; sigma-only rows left out."""
+        for j, i in enumerate(self.worst_index):
+            if self.p0[j] == 0 and not np.any(self.n2[j]):
+                continue  # a sigma-only condition (sigma_feasible): b1 > 0 scales out
+            for c in range(len(self.delays)) if i is None else [i]:
+                yield j, c
+
+    def b1_bound_at(self, b2, margin: float = 0.0):
+        """sup b1 admissible at given b2 (0 where b2 itself is inadmissible); vectorised in b2."""
+        b2 = np.asarray(b2, float)
         if not self.sigma_feasible(margin):
-            return 0.0
-        n1 = np.array([self.n1[j].max() if i is None else self.n1[j, i] for j, i in enumerate(self.worst_index)])
-        slack = n1 - (1 - margin) * self.p1
-        use = (self.p0 > 0) & (slack > 0)
-        return float(np.min((1 - margin) * self.p0[use] / slack[use])) if np.any(use) else math.inf
+            return np.zeros(b2.shape)
+        flat = b2.ravel()
+        best = np.full(flat.shape, np.inf)
+        keep = 1 - margin
+        for j, c in self._rows():
+            room = keep * self.p0[j] - self.n2[j, c] * flat
+            slack = self.n1[j, c] - keep * self.p1[j]
+            best = np.minimum(best, room / slack) if slack > 0 else np.where(room > 0, best, 0.0)
+        return np.where(flat >= 0, np.maximum(best, 0.0), 0.0).reshape(b2.shape)
 
     def b2_bound(self, b1, margin: float = 0.0):
         """sup b2 admissible at given b1 (0 where b1 itself is inadmissible); vectorised in b1."""
@@ -266,16 +290,11 @@ class ConditionSet:
             return np.zeros(b1.shape)
         flat = b1.ravel()
         best = np.full(flat.shape, np.inf)
-        for j, i in enumerate(self.worst_index):
-            if self.p0[j] == 0 and not np.any(self.n2[j]):
-                continue  # a sigma-only condition (sigma_feasible), b1 > 0 scales out
-            cols = range(len(self.delays)) if i is None else [i]
-            for c in cols:
-                room = (1 - margin) * (self.p0[j] + self.p1[j] * flat) - self.n1[j, c] * flat
-                if self.n2[j, c] > 0:
-                    best = np.minimum(best, room / self.n2[j, c])
-                else:
-                    best = np.where(room > 0, best, 0.0)
+        for j, c in self._rows():
+            room = (1 - margin) * (self.p0[j] + self.p1[j] * flat) - self.n1[j, c] * flat
+            best = (
+                np.minimum(best, room / self.n2[j, c]) if self.n2[j, c] > 0 else np.where(room > 0, best, 0.0)
+            )
         return np.where(flat >= 0, np.maximum(best, 0.0), 0.0).reshape(b1.shape)
 
 
@@ -344,7 +363,9 @@ class PaperAssessment:
         return asdict(self)
 
 
-def assess_paper_bounds(d_lo: float, d_hi: float, samples: int = 4096, box_decades: float = 6.0) -> PaperAssessment:
+def assess_paper_bounds(
+    d_lo: float, d_hi: float, samples: int = 4096, box_decades: float = 6.0
+) -> PaperAssessment:
     """Check the paper's bounds against exact admissibility, on a dense b1 grid and random points."""
     cs = ConditionSet(SIGMA_PAPER, d_lo, d_hi)
     b1p = float(paper_b1_bound(d_lo, d_hi))
@@ -360,7 +381,9 @@ def assess_paper_bounds(d_lo: float, d_hi: float, samples: int = 4096, box_decad
     # the supremum corners themselves (approached from inside)
     c1 = b1p * (1 - 1e-12) * np.ones(1)
     c2 = np.asarray(paper_b2_bound(c1 * 0 + 1e-300, d_lo, d_hi)) * (1 - 1e-12)
-    violations = int(np.sum(~cs.admissible(r1[inside], r2[inside]))) + int(np.sum(~cs.admissible(b1, b2p * (1 - 1e-12))))
+    violations = int(np.sum(~cs.admissible(r1[inside], r2[inside]))) + int(
+        np.sum(~cs.admissible(b1, b2p * (1 - 1e-12)))
+    )
     violations += int(not cs.admissible(c1, 1e-300 * np.ones(1))[0]) + int(not cs.admissible(1e-300, c2)[0])
     valid = np.isfinite(ratio)
     b1c, _ = paper_choice(d_lo, d_hi)
@@ -371,7 +394,8 @@ def assess_paper_bounds(d_lo: float, d_hi: float, samples: int = 4096, box_decad
     area_exact = log_area(cs.b2_bound, lo1, b1e, lo2)
     area_paper = log_area(lambda x: np.asarray(paper_b2_bound(x, d_lo, d_hi)), lo1, b1p, lo2)
     return PaperAssessment(
-        sound=violations == 0 and bool(np.all(ratio[valid] >= 1.0)) and b1p <= b1e,
+        # sups of open sets, compared up to rounding
+        sound=violations == 0 and bool(np.all(ratio[valid] >= 1.0 - 1e-12)) and b1p <= b1e * (1 + 1e-12),
         violations=violations,
         b1_paper=b1p,
         b1_exact=b1e,
