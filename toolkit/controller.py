@@ -152,43 +152,93 @@ class FieldLaw:
         t = [self.kernels.singular_tail("p", mu, self.terms) for mu in self.mu]
         return np.array([a for a, _ in t]), np.array([b for _, b in t])
 
+    @cached_property
+    def mode_mask(self) -> np.ndarray:
+        """Sparsity of exp(Dh sigma_l s_k): entry (l, k) is kept unless |c_l| exp(D_lo Re sigma_l s_k)
+        is below tol * 1e-4 of the largest |c_l| for every admissible Dh >= D_lo (k = 0 always kept)."""
+        ser = self.series
+        s = np.arange(self.K + 1) / self.K
+        c = np.abs(ser.input_gain * ser.gain) + np.abs(ser.gain)
+        logmag = np.log(c + 1e-300)[:, None] + self.lower * np.real(ser.sigma)[:, None] * s[None, :]
+        keep = logmag > np.log(self.tol * 1e-4) + np.log(c.max())
+        keep[:, 0] = True
+        return keep.astype(float)
+
     @property
     def complex_kernels(self) -> bool:
         return self.series.complex_valued
 
+    @cached_property
+    def angular_classes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(distinct mu values, index of each mode's value): mu_n = mu_{-n}, so every Dh-dependent
+        array is computed once per |n| and copied."""
+        uniq, index = np.unique(np.round(self.mu, 12), return_inverse=True)
+        return self.mu[[int(np.flatnonzero(index == u)[0]) for u in range(len(uniq))]], index
+
+    @cached_property
+    def small_pairs(self) -> np.ndarray:
+        """Flat (column-major) indices of the (|n|, l) pairs whose z = Dh Delta (sigma_l - mu) can be
+        small (|z| < 1/2 for some Dh >= D_lo): only they need the Taylor branch of psi0, psi1."""
+        mu_u, _ = self.angular_classes
+        gap = np.abs(self.series.sigma[None, :] - mu_u[:, None]) * self.lower / self.K
+        return np.flatnonzero((gap < 0.5).ravel(order="F"))
+
     # ------------------------------------------------------------------ CasADi graph
     def kernel_arrays(self, dhat) -> dict:
-        """Everything that depends on Dh, as Cx of MX: E (I x K+1), F (N x K+1), A, B (N x K), G1 (m)."""
+        """Everything that depends on Dh, as Cx of MX: E (I x K+1), F (N x K+1), A, B (N x K), G1 (m).
+
+        exp(Dh sigma_l s_k) and exp(-Dh mu s_k) are powers of their first column (one exponential
+        per mode, relative error below K eps); entries below tol for every Dh >= D_lo are dropped
+        (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
+        """
+        ser, K = self.series, self.K
+        d = 1.0 / K
+        I = len(ser.sigma)
+        mu_u, index = self.angular_classes
+        U = len(mu_u)
+        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
+        e_sig = (sig * (dhat * d)).exp()  # I x 1
+        E_full = _powers(e_sig, K)  # I x (K+1)
+        mask = ca.DM(self.mode_mask)
+        E = E_full.map(lambda x: x * mask)  # terms below tol at every Dh >= D_lo dropped
+        e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
+        Fu = _powers(Cx(e_mu), K).re  # U x (K+1)
+        Z = (Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))) * (dhat * d)  # U x I
+        eZ = Cx(e_mu) @ e_sig.T()  # e^Z, separable
+        p0, p1 = _psi_matrix(Z, eZ, self.small_pairs)
+        rowcoef = _cdm(ser.input_gain * ser.gain * d).T()  # c_l Delta
+        ones = Cx(ca.DM.ones(U, 1))
+        EK = E[:, :K]
+        Au = ((p0 * (ones @ rowcoef)) @ EK) * Cx(Fu[:, :K])
+        Bu = ((p1 * (ones @ rowcoef)) @ EK) * Cx(Fu[:, :K])
+        t1, t2 = self.singular_tails
+        if np.any(t1 != 0):
+            first = [int(np.flatnonzero(index == u)[0]) for u in range(U)]
+            t1u, t2u = t1[first], t2[first]
+            Au = _add_column0(Au, _cdm(t1u) * (1.0 / dhat) - _cdm(t2u) * (1.0 / (dhat * dhat * d)))
+            Bu = _add_column0(Bu, _cdm(t2u) * (1.0 / (dhat * dhat * d)))
+        expand = _csp_dm(np.eye(U)[index])  # N x U selection
+        A, B = expand @ Au, expand @ Bu
+        F = ca.mtimes(expand.re, Fu)
+        G1 = _cdm(self.projector.T) @ (_cdm(ser.gain) * E[:, K])  # m: gamma_0(1, tau_q) h
+        return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
+
+    def kernel_arrays_numpy(self, dhat: float) -> dict:
+        """The same arrays as `kernel_arrays`, in plain numpy (an independent second path)."""
         ser, K = self.series, self.K
         d = 1.0 / K
         s = np.arange(K + 1) * d
-        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
-        E = (sig @ Cx(ca.DM(s).T) * dhat).exp()  # exp(Dh sigma_l s_k)
-        F = ca.exp(-dhat * ca.mtimes(ca.DM(self.mu), ca.DM(s).T))  # exp(-Dh mu_n s_k)
-        mu_row = Cx(ca.DM(self.mu).T)
-        Z = (sig @ Cx(ca.DM.ones(1, self.N)) - Cx(ca.DM.ones(len(ser.sigma), 1)) @ mu_row) * (dhat * d)
-        Z = Z.T()  # N x I
-        psi = psi_function(not Z.is_real).map(self.N * len(ser.sigma))
-        flat = [ca.vec(Z.re)] + ([ca.vec(Z.im)] if not Z.is_real else [])
-        p0r, p0i, p1r, p1i = psi(*[f.T for f in flat])
-        shape = (self.N, len(ser.sigma))
-        p0 = Cx(ca.reshape(p0r, *shape), None if Z.is_real else ca.reshape(p0i, *shape))
-        p1 = Cx(ca.reshape(p1r, *shape), None if Z.is_real else ca.reshape(p1i, *shape))
-        coef = _cdm(ser.input_gain * ser.gain * d)  # c_l Delta
-        rowcoef = coef.T()
-        C0 = p0 * (Cx(ca.DM.ones(self.N, 1)) @ rowcoef)
-        C1 = p1 * (Cx(ca.DM.ones(self.N, 1)) @ rowcoef)
-        EK = E[:, :K]
-        A = (C0 @ EK) * Cx(F[:, :K])
-        B = (C1 @ EK) * Cx(F[:, :K])
+        E = np.exp(dhat * np.outer(ser.sigma, s))
+        F = np.exp(-dhat * np.outer(self.mu, s))
+        Z = dhat * d * (ser.sigma[None, :] - self.mu[:, None])
+        p0, p1 = _psi_numpy(Z)
+        coef = (ser.input_gain * ser.gain * d)[None, :]
+        A = ((p0 * coef) @ E[:, :K]) * F[:, :K]
+        B = ((p1 * coef) @ E[:, :K]) * F[:, :K]
         t1, t2 = self.singular_tails
-        if np.any(t1 != 0):
-            tailA = _cdm(t1) * (1.0 / dhat) - _cdm(t2) * (1.0 / (dhat * dhat * d))
-            tailB = _cdm(t2) * (1.0 / (dhat * dhat * d))
-            A = _add_column0(A, tailA)
-            B = _add_column0(B, tailB)
-        gain = _cdm(ser.gain)
-        G1 = _cdm(self.projector.T) @ (gain * E[:, K])  # m: gamma_0(1, tau_q) h
+        A[:, 0] += t1 / dhat - t2 / (dhat * dhat * d)
+        B[:, 0] += t2 / (dhat * dhat * d)
+        G1 = self.projector.T @ (ser.gain * E[:, K])
         return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
 
     def phi(self, u: Cx) -> Cx:
@@ -257,6 +307,65 @@ class FieldLaw:
 
 
 # ---------------------------------------------------------------------- Cx helpers
+
+
+def _powers(base: Cx, K: int) -> Cx:
+    """[1, b, b^2, ..., b^K] column by column for a column vector b."""
+    ones = ca.DM.ones(base.re.shape[0], 1)
+    cols = [Cx(ones, None if base.im is None else 0 * ones), base]
+    for _ in range(K - 1):
+        cols.append(cols[-1] * base)
+    re = ca.horzcat(*[c.re for c in cols])
+    im = None if base.im is None else ca.horzcat(*[c.im for c in cols])
+    return Cx(re, im)
+
+
+def _psi_matrix(Z: Cx, eZ: Cx, small: np.ndarray) -> tuple[Cx, Cx]:
+    """psi0, psi1 elementwise: closed forms everywhere, the guarded version (series.psi_function)
+    on the entries that can be small."""
+    shape = Z.re.shape
+    safe = Z
+    if len(small):
+        bump = np.zeros(shape[0] * shape[1])
+        bump[small] = 1.0
+        safe = Z + Cx(ca.reshape(ca.DM(bump), *shape))  # keeps the unused closed forms finite
+    z2 = safe * safe
+    p0 = (eZ - 1.0 - safe) / z2
+    p1 = (eZ * (safe - 1.0) + 1.0) / z2
+    if not len(small):
+        return p0, p1
+    cplx = Z.im is not None
+    fn = psi_function(cplx).map(len(small))
+    pick = lambda x: ca.vec(x)[small.tolist()].T  # noqa: E731
+    ins = [pick(Z.re)] + ([pick(Z.im)] if cplx else []) + [pick(eZ.re)] + ([pick(eZ.im)] if cplx else [])
+    g0r, g0i, g1r, g1i = fn(*ins)
+
+    def put(full: Cx, re, im) -> Cx:
+        out_re = ca.vec(full.re)
+        out_re[small.tolist()] = re.T
+        out_im = None
+        if full.im is not None:
+            out_im = ca.vec(full.im)
+            out_im[small.tolist()] = im.T
+        return Cx(ca.reshape(out_re, *shape), None if out_im is None else ca.reshape(out_im, *shape))
+
+    return put(p0, g0r, g0i), put(p1, g1r, g1i)
+
+
+def _psi_numpy(z: np.ndarray):
+    """psi0, psi1 of series.py in numpy: Taylor series for |z| < 1, closed forms beyond."""
+    z = np.asarray(z, dtype=complex)
+    small = np.abs(z) < 1.0
+    zs = np.where(small, 1.0, z)
+    p0 = (np.expm1(zs) - zs) / zs**2
+    p1 = (np.exp(zs) * (zs - 1.0) + 1.0) / zs**2
+    t0 = np.zeros_like(z)
+    t1 = np.zeros_like(z)
+    for k in range(17, -1, -1):
+        fact = float(np.prod(np.arange(1, k + 3)))
+        t0 = t0 * z + 1.0 / fact
+        t1 = t1 * z + (k + 1) / fact
+    return np.where(small, t0, p0), np.where(small, t1, p1)
 
 
 def _cdm(x) -> Cx:
@@ -405,6 +514,20 @@ class Controller:
             ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat", "Ts"],
             ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im", "tau", "dhat_next"],
         )
+
+    @cached_property
+    def kernel_function(self) -> ca.Function:
+        """kernels(dhat[2]) -> every Dh-dependent array of one step, both fields (benchmarks)."""
+        dhat = ca.MX.sym("dhat", 2)
+        outs, names = [], []
+        for i, name in enumerate(("u", "z")):
+            arrays = self.laws[name].kernel_arrays(dhat[i])
+            for key in ("E", "A", "B", "G1"):
+                outs += arrays[key].parts()
+                names += [f"{key}_{name}_re", f"{key}_{name}_im"]
+            outs.append(arrays["F"])
+            names.append(f"F_{name}")
+        return ca.Function("kernels", [dhat], outs, ["dhat"], names)
 
     @cached_property
     def law_function(self) -> ca.Function:

@@ -29,7 +29,8 @@ from .cx import Cx
 
 __all__ = ["flux_series", "psi0", "psi1", "psi_function", "sine_series"]
 
-_TAYLOR_TERMS = 18
+_TAYLOR_TERMS = 14  # |z| < 1/2: remainder below 0.5^14/16! = 3e-18
+_SMALL = 0.25  # |z|^2 below this: Taylor; beyond, the closed forms lose at most eps/|z|^2 = 1e-15
 
 
 def _taylor(z: Cx, coeffs) -> Cx:
@@ -41,7 +42,7 @@ def _taylor(z: Cx, coeffs) -> Cx:
 
 def _small(z: Cx):
     r2 = z.re * z.re if z.im is None else z.re * z.re + z.im * z.im
-    return r2 < 1.0
+    return r2 < _SMALL
 
 
 def _safe(z: Cx, small) -> Cx:
@@ -56,29 +57,33 @@ def _select(small, a: Cx, b: Cx) -> Cx:
     return Cx(re, im)
 
 
-def psi0(z: Cx) -> Cx:
-    """(e^z - 1 - z)/z^2 = int_0^1 e^{z t} (1 - t) dt, stable for all z."""
+def psi0(z: Cx, ez: Cx | None = None) -> Cx:
+    """(e^z - 1 - z)/z^2 = int_0^1 e^{z t} (1 - t) dt, stable for all z; ez = e^z if known."""
     small = _small(z)
     taylor = _taylor(z, [1.0 / math.factorial(k + 2) for k in range(_TAYLOR_TERMS)])
     zs = _safe(z, small)
-    closed = (zs.exp() - 1.0 - zs) / (zs * zs)
+    e = zs.exp() if ez is None else _select(small, Cx(1.0 + 0 * z.re), ez)
+    closed = (e - 1.0 - zs) / (zs * zs)
     return _select(small, taylor, closed)
 
 
-def psi1(z: Cx) -> Cx:
-    """(e^z (z - 1) + 1)/z^2 = int_0^1 e^{z t} t dt, stable for all z."""
+def psi1(z: Cx, ez: Cx | None = None) -> Cx:
+    """(e^z (z - 1) + 1)/z^2 = int_0^1 e^{z t} t dt, stable for all z; ez = e^z if known."""
     small = _small(z)
     taylor = _taylor(z, [(k + 1) / math.factorial(k + 2) for k in range(_TAYLOR_TERMS)])
     zs = _safe(z, small)
-    closed = (zs.exp() * (zs - 1.0) + 1.0) / (zs * zs)
+    e = zs.exp() if ez is None else _select(small, Cx(1.0 + 0 * z.re), ez)
+    closed = (e * (zs - 1.0) + 1.0) / (zs * zs)
     return _select(small, taylor, closed)
 
 
 def psi_function(complex_valued: bool) -> ca.Function:
-    """Scalar SX Function (z_re[, z_im]) -> (psi0_re, psi0_im, psi1_re, psi1_im)."""
+    """Scalar SX Function (z_re[, z_im], ez_re[, ez_im]) -> (psi0_re, psi0_im, psi1_re, psi1_im),
+    with ez = e^z supplied by the caller (in the controller a product of separable exponentials)."""
     z = Cx.sym(ca.SX, "z", (1, 1), complex_valued)
-    ins = [z.re] + ([z.im] if complex_valued else [])
-    outs = psi0(z).parts((1, 1)) + psi1(z).parts((1, 1))
+    ez = Cx.sym(ca.SX, "ez", (1, 1), complex_valued)
+    ins = [z.re] + ([z.im] if complex_valued else []) + [ez.re] + ([ez.im] if complex_valued else [])
+    outs = psi0(z, ez).parts((1, 1)) + psi1(z, ez).parts((1, 1))
     return ca.Function("psi", ins, outs)
 
 
