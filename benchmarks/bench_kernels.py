@@ -75,11 +75,13 @@ def main() -> None:
 
         t_c = _best_of(compiled_call, 5, 2000)
         t_n = _best_of(numpy_call, 5, 50)
+        arg[:] = dhat
+        trigger()
         ref = fn(dhat)
         err = max(
-            float(np.max(np.abs(np.asarray(r).ravel(order="F") - o))) / max(1e-300, float(np.max(np.abs(np.asarray(r)))))
+            float(np.max(np.abs(np.array(r.nonzeros()) - o))) / max(1e-300, float(np.max(np.abs(np.array(r.nonzeros())))))
             for r, o in zip(ref, outs)
-            if np.asarray(r).size
+            if r.nnz()
         )
 
     print(f"design {design.name}, {args.kernels} kernels, grid {design.grid.M} x {design.grid.N}, "

@@ -199,7 +199,7 @@ class FieldLaw:
         sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
         e_sig = (sig * (dhat * d)).exp()  # I x 1
         E_full = _powers(e_sig, K)  # I x (K+1)
-        mask = ca.DM(self.mode_mask)
+        mask = ca.sparsify(ca.DM(self.mode_mask))
         E = E_full.map(lambda x: x * mask)  # terms below tol at every Dh >= D_lo dropped
         e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
         Fu = _powers(Cx(e_mu), K).re  # U x (K+1)
@@ -286,7 +286,7 @@ class FieldLaw:
 
     def tau(self, h: Cx, p1: Cx):
         """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval)."""
-        Mm = ca.DM(_mass_matrix(self.K))
+        Mm = ca.sparsify(ca.DM(_mass_matrix(self.K)))
         re = ca.sum2(ca.sum1(h.re * ca.mtimes(Mm, p1.re)))
         if h.im is not None and p1.im is not None:
             re += ca.sum2(ca.sum1(h.im * ca.mtimes(Mm, p1.im)))
