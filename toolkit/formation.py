@@ -82,6 +82,7 @@ class FormationPair:
 
 
 def formation_pair(name: str, params: FieldParams, grid: GridSpec) -> FormationPair:
+    """Both formations of one field on the design's agent grid."""
     s, theta = s_grid(grid.M), theta_grid(grid.N)
     return FormationPair(
         field=name,

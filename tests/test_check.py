@@ -1,0 +1,74 @@
+"""`formation check`: the conditioning report against independent computations, and the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.conditioning import FEASIBILITY_LIMIT, check_design
+from toolkit.design import load_design
+from toolkit.network import Chain, angular_eigenvalues, angular_modes
+
+ROOT = Path(__file__).resolve().parents[1]
+DESIGNS = sorted((ROOT / "designs").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", DESIGNS, ids=lambda p: p.stem)
+def test_growth_rates_independent(path):
+    d = load_design(path)
+    rep = check_design(d).to_dict()
+    eps = np.finfo(float).eps
+    for fs in d.fields:
+        cont = rep["fields"][fs.name]
+        c = complex(fs.lam_prime)
+        expected = sorted(n for n in range(d.grid.N // 2 + 1) if c.real - np.pi**2 - n * n > 0)
+        assert cont["unstable_modes"] == expected
+        for m in cont["modes"]:
+            a = c.real - np.pi**2 - m["n"] ** 2
+            assert m["growth_rate"] == pytest.approx(a, rel=1e-12, abs=1e-12)
+            assert m["feasibility"] == pytest.approx(eps * np.exp(a * d.delay.upper), rel=1e-12)
+        # network: the largest eigenvalue of the dense follower chain, by numpy
+        net = rep["network"][fs.name]
+        chain = Chain(fs.target.lam, fs.target.beta, d.grid.M)
+        modes, mu = angular_modes(d.grid.N), angular_eigenvalues(d.grid.N)
+        for m in net["modes"]:
+            k = int(np.flatnonzero(modes == m["n"])[0])
+            top = np.max(np.linalg.eigvals(chain.mode_matrix(mu[k])).real)
+            assert m["growth_rate"] == pytest.approx(top, rel=1e-9, abs=1e-9)
+    worst = max(rep["fields"][f]["feasibility"] for f in ("u", "z"))
+    assert rep["verdict"] == ("ill-conditioned" if worst > FEASIBILITY_LIMIT else "ok")
+
+
+def test_paper_design_is_ill_conditioned_and_sound_ones_are_not():
+    verdicts = {p.stem: check_design(load_design(p)).verdict for p in DESIGNS}
+    assert verdicts["paper"] == "ill-conditioned"
+    assert all(v == "ok" for k, v in verdicts.items() if k != "paper")
+
+
+def test_kernel_peak_grows_like_exp_a_dhat():
+    """max |gamma_0(1, .)| at D_hi / at D_lo ~ exp(a (D_hi - D_lo)) for the dominant mode."""
+    d = load_design(ROOT / "designs" / "paper.toml")
+    m = check_design(d).fields["u"].modes[0]
+    ratio = np.log(m.kernel_peak_upper / m.kernel_peak_lower)
+    assert ratio == pytest.approx(m.growth_rate * (d.delay.upper - d.delay.lower), rel=0.05)
+
+
+def test_cli_json_keys():
+    r = subprocess.run(
+        [sys.executable, "-m", "toolkit.cli", "check", str(ROOT / "designs" / "paper.toml"), "--json"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert set(doc) >= {"design", "verdict", "fields", "messages"}
+    for f in ("u", "z"):
+        assert set(doc["fields"][f]) >= {"lam_prime", "unstable_modes", "growth_over_delay", "kernel_peak", "feasibility"}
+        assert set(doc["fields"][f]["kernel_peak"]) == {"lower", "upper"}
+    assert doc["verdict"] == "ill-conditioned" and any("n = 0" in m for m in doc["messages"])
