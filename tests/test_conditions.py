@@ -107,27 +107,31 @@ def test_monotonicity_matches_the_symbolic_derivative():
     assert all(w == 0.1 for w in cs.worst_delays)
 
 
+def _roots(var, fixed):
+    """For each coefficient (paper's sigmas) that involves var: the var that zeroes it, as f(b1 or b2, D)."""
+    out = []
+    for e in SYMPY.values():
+        e = sp.expand(e.subs(PAPER_SUBS).subs(fixed))
+        if e.has(var) and e.subs(var, 0) != 0:
+            (root,) = sp.solve(sp.Eq(e, 0), var)
+            out.append(sp.lambdify((B1, B2, D), root, "math"))
+    return out
+
+
+B2_ROOTS = _roots(B2, {})  # b2 that zeroes a coefficient, given b1 and D
+B1_ROOTS = _roots(B1, {B2: 0})  # b1 that zeroes a coefficient at b2 -> 0+
+
+
 def _sympy_b2_bound(b1, d_lo):
     """min over coefficients of the b2 that zeroes it, at D = D_lo (worst case by the test above)."""
-    sols = []
-    for e in SYMPY.values():
-        e = e.subs(PAPER_SUBS).subs(D, d_lo)
-        if e.has(B2):
-            (root,) = sp.solve(sp.Eq(e, 0), B2)
-            sols.append(float(root.subs(B1, b1)))
-    return min(sols)
+    return min(f(b1, 0.0, d_lo) for f in B2_ROOTS)
 
 
 @settings(max_examples=25, deadline=None)
 @given(st.floats(0.02, 3.0), st.floats(1.05, 20.0), st.floats(0.01, 0.99))
 def test_exact_bounds_equal_the_sympy_derivation(d_lo, stretch, frac):
     cs = ConditionSet(SIGMA_PAPER, d_lo, d_lo * stretch)
-    roots = []
-    for e in SYMPY.values():  # b2 -> 0+: the "1 - ..." coefficients that involve b1
-        e0 = sp.expand(e.subs(PAPER_SUBS).subs({D: d_lo, B2: 0}))
-        if e0.has(B1) and e0.subs(B1, 0) != 0:
-            roots += [float(r) for r in sp.solve(e0, B1)]
-    b1_sym = min(roots)
+    b1_sym = min(f(0.0, 0.0, d_lo) for f in B1_ROOTS)
     assert cs.b1_bound() == pytest.approx(b1_sym, rel=1e-12)
     b1 = frac * b1_sym
     assert float(cs.b2_bound(np.array(b1))) == pytest.approx(_sympy_b2_bound(b1, d_lo), rel=1e-10)
