@@ -51,6 +51,7 @@ __all__ = [
     "CompilerWarning",
     "GenerateResult",
     "build",
+    "cache_entry",
     "codegen_key",
     "compiled_controller",
     "controller_function",
@@ -270,8 +271,11 @@ def _header_work(header: Path, fname: str) -> dict:
 def _prepare_out_dir(out_dir: Path) -> None:
     """The parent must exist (or be creatable) and be writable; out_dir must not be a file."""
     try:
-        if out_dir.exists() and not out_dir.is_dir():
-            raise CodegenError("--out", f"{out_dir} exists and is not a directory")
+        for p in (out_dir, *out_dir.parents):
+            if p.exists():
+                if not p.is_dir():
+                    raise CodegenError("--out", f"cannot write to {out_dir} ({p} is not a directory)")
+                break
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         for where in (out_dir.parent, out_dir) if out_dir.exists() else (out_dir.parent,):
             with tempfile.NamedTemporaryFile(dir=where, prefix=".probe."):
@@ -593,6 +597,13 @@ def default_cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "formation-toolkit"
 
 
+def cache_entry(design: Design, kernels: str = "network", function: str = "step", cache_dir=None) -> Path:
+    """<cache>/codegen/<function>-<kernels>-<key[:20]>: where compiled_controller builds."""
+    parts = codegen_key(design, kernels, function)
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return root / "codegen" / f"{parts['function']}-{kernels}-{parts['key'][:20]}"
+
+
 @contextlib.contextmanager
 def _locked(path: Path):
     """An exclusive lock between processes building the same cache entry."""
@@ -618,14 +629,12 @@ def compiled_controller(
     """The compiled controller step as a CasADi Function, built once into
     <cache>/codegen/<function>-<kernels>-<key> and reused; without a C compiler, the uncompiled
     Function (same name and signature) with a CompilerWarning."""
-    parts = codegen_key(design, kernels, function)
     try:
         find_compiler(cc)
     except CompilerNotFound as exc:
         warnings.warn(f"{exc}; using the uncompiled CasADi Function (slower)", CompilerWarning, stacklevel=2)
         return controller_function(design, kernels, function)
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    out = root / "codegen" / f"{parts['function']}-{kernels}-{parts['key'][:20]}"
+    out = cache_entry(design, kernels, function, cache_dir)
     if str(out) in _COMPILED:
         return _COMPILED[str(out)]
     try:

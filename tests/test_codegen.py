@@ -1,0 +1,488 @@
+"""Generated C of the controller step against the Python (CasADi MX) controller.
+
+One session-scoped build per (design, kernels): the paper's design and the complex-coefficient
+design, network-exact and continuum kernels.  The same hypothesis test runs both Functions on
+>= 1000 random valid inputs per build and requires a relative error <= 1e-12 per output
+(relative to that output's largest magnitude: the paper's kernels reach exp(80)).  Then the
+bench program on generate_in files, the hash (reuse and regeneration), the strictness of the C
+and the CLI's error paths.  Speed is measured in benchmarks/bench_codegen.py, not here.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import os
+import re
+import shutil
+import subprocess
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from toolkit import codegen
+from toolkit.cli_codegen import codegen as codegen_cli
+from toolkit.design import load_design
+
+ROOT = Path(__file__).resolve().parents[1]
+DESIGNS = {"paper": ROOT / "designs" / "paper.toml", "complex": ROOT / "designs" / "complex-spiral.toml"}
+COMBOS = [(d, k) for d in DESIGNS for k in ("network", "continuum")]
+EXAMPLES = 1000
+TOL = 1e-12
+
+try:
+    codegen.find_compiler()
+    HAVE_CC = True
+except codegen.CompilerNotFound:
+    HAVE_CC = False
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
+
+
+# ---------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="session")
+def designs():
+    return {name: load_design(path) for name, path in DESIGNS.items()}
+
+
+@pytest.fixture(scope="session")
+def tiny(designs):
+    """The complex design on a 9 x 8 grid: quick to compile, for the pipeline tests."""
+    d = designs["complex"]
+    return d.replace(grid=dataclasses.replace(d.grid, M=9, N=8, actuator_nodes=9))
+
+
+@pytest.fixture(scope="session")
+def cache_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="session")
+def builds(designs, cache_root):
+    """Generate all four steps (CasADi in this thread) into the session cache, as
+    compiled_controller lays it out, and compile two at a time (2 cores) at -O3."""
+    if not HAVE_CC:
+        pytest.skip("no C compiler on this machine")
+    dirs = {}
+    for name, kernels in COMBOS:
+        out = codegen.cache_entry(designs[name], kernels, cache_dir=cache_root)
+        codegen.generate(designs[name], out, kernels=kernels)
+        dirs[name, kernels] = out
+    with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
+        results = dict(zip(dirs, pool.map(codegen.build, dirs.values())))
+    return {combo: (dirs[combo], results[combo], codegen.load(dirs[combo])) for combo in dirs}
+
+
+class Bound:
+    """A CasADi Function with pre-bound numpy buffers (CASADI-NOTES: DM conversion dominates)."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.buf, self.trigger = fn.buffer()
+        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, memoryview(a))
+
+    def __call__(self, args) -> list[np.ndarray]:
+        for dst, a in zip(self.ins, args):
+            dst[:] = np.asarray(a, dtype=float).ravel(order="F")
+        self.trigger()
+        return [o.copy() for o in self.outs]
+
+
+def random_inputs(design, ctrl, rng, spread, log_amp, dfrac, tsfrac, law=False) -> list[np.ndarray]:
+    """Valid inputs: positions at the formation plus a perturbation, random actuator histories
+    (conjugate-symmetric modes for the real field z), dhat in [D_lo, D_hi], Ts in (0, D_lo]."""
+    M, N, K = design.grid.M, design.grid.N, ctrl.K
+    fu, fz = ctrl.laws["u"].formation, ctrl.laws["z"].formation
+    scale = spread * max(1.0, float(np.max(np.abs(fu))), float(np.max(np.abs(fz))))
+    x = fu.real + scale * rng.standard_normal((M, N))
+    y = fu.imag + scale * rng.standard_normal((M, N))
+    z = fz.real + scale * rng.standard_normal((M, N))
+    amp = 10.0**log_amp
+    vu = ctrl.actuator_modes(amp * (rng.standard_normal((K, N)) + 1j * rng.standard_normal((K, N))))
+    vz = ctrl.actuator_modes(amp * rng.standard_normal((K, N)))
+    dl = design.delay
+    d = [dl.lower + f * (dl.upper - dl.lower) for f in dfrac]
+    if design.adaptation.estimate == "shared":
+        d = [d[0], d[0]]
+    args = [x, y, z, vu.real, vu.imag, vz.real, vz.imag, np.array(d)]
+    if not law:
+        args.append(np.array(tsfrac * dl.lower))
+    return args
+
+
+def relative_errors(ref: list[np.ndarray], got: list[np.ndarray], names) -> dict:
+    """Per output: max |got - ref| / max |ref| over finite entries; non-finite must match."""
+    out = {}
+    for name, a, b in zip(names, ref, got):
+        fa, fb = np.isfinite(a), np.isfinite(b)
+        assert np.array_equal(fa, fb), f"{name}: finite in one and not in the other"
+        if not fa.any():
+            out[name] = 0.0
+            continue
+        scale = np.max(np.abs(a[fa]))
+        diff = np.max(np.abs(a[fa] - b[fa]))
+        out[name] = 0.0 if diff == 0 else float(diff / scale) if scale > 0 else float("inf")
+    return out
+
+
+inputs_strategy = {
+    "seed": st.integers(0, 2**32 - 1),
+    "spread": st.floats(0.0, 0.5),
+    "log_amp": st.floats(-3.0, 3.0),
+    "dfrac": st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0)),
+    "tsfrac": st.floats(0.0, 1.0, exclude_min=True),
+}
+
+
+def _run(cmd, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, check=False, capture_output=True, text=True, **kw)
+
+
+# ---------------------------------------------------------------------------- C = Python
+
+
+@needs_cc
+@pytest.mark.parametrize("name,kernels", COMBOS)
+def test_generated_c_matches_python(name, kernels, designs, builds):
+    """>= 1000 random valid inputs: every output of the C within 1e-12 (relative) of Python."""
+    design = designs[name]
+    ctrl = codegen._controller(design, kernels)
+    ref, cfn = Bound(codegen.controller_function(design, kernels)), Bound(builds[name, kernels][2])
+    names = cfn.fn.name_out()
+    worst = dict.fromkeys(names, 0.0)
+    count = [0]
+
+    @settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow],
+    )
+    @given(**inputs_strategy)
+    def check(seed, spread, log_amp, dfrac, tsfrac):
+        args = random_inputs(design, ctrl, np.random.default_rng(seed), spread, log_amp, dfrac, tsfrac)
+        errs = relative_errors(ref(args), cfn(args), names)
+        for k, v in errs.items():
+            worst[k] = max(worst[k], v)
+        count[0] += 1
+        assert max(errs.values()) <= TOL, errs
+
+    check()
+    print(f"\n{name}/{kernels}: {count[0]} inputs, max relative error {max(worst.values()):.3g}")
+    assert count[0] >= EXAMPLES
+
+
+@needs_cc
+@pytest.mark.parametrize("name,kernels", COMBOS)
+def test_loaded_library_has_the_python_signature(name, kernels, designs, builds):
+    ref = codegen.controller_function(designs[name], kernels)
+    got = builds[name, kernels][2]
+    assert got.name() == ref.name() == "controller_step"
+    assert got.name_in() == ref.name_in() and got.name_out() == ref.name_out()
+    for i in range(ref.n_in()):
+        assert got.sparsity_in(i) == ref.sparsity_in(i)
+    for i in range(ref.n_out()):
+        assert got.sparsity_out(i) == ref.sparsity_out(i)
+
+
+@needs_cc
+def test_plain_call_agrees_with_buffered_call(designs, builds):
+    """The buffer path used above computes what an ordinary call computes."""
+    design = designs["complex"]
+    ctrl = codegen._controller(design, "network")
+    args = random_inputs(design, ctrl, np.random.default_rng(7), 0.2, 0.0, (0.3, 0.3), 0.5)
+    for fn in (codegen.controller_function(design), builds["complex", "network"][2]):
+        plain = [np.asarray(r).ravel(order="F") for r in fn(*args)]
+        buffered = Bound(fn)(args)
+        for a, b in zip(plain, buffered):
+            np.testing.assert_array_equal(a, b)
+
+
+@needs_cc
+def test_control_law_alone_compiled(tiny, tmp_path):
+    """control_law compiled = Python, and = the U, Phi outputs of the full step."""
+    design = tiny
+    ctrl = codegen._controller(design, "network")
+    codegen.generate(design, tmp_path / "law", function="law")
+    codegen.build(tmp_path / "law", opt="-O1")
+    law_c = Bound(codegen.load(tmp_path / "law"))
+    law_py = Bound(codegen.controller_function(design, function="law"))
+    step_py = Bound(codegen.controller_function(design))
+    assert law_c.fn.name() == "control_law"
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        args = random_inputs(design, ctrl, rng, 0.3, rng.uniform(-2, 2), tuple(rng.uniform(0, 1, 2)), 0.5)
+        a = law_py(args[:-1])
+        assert max(relative_errors(a, law_c(args[:-1]), law_c.fn.name_out()).values()) <= TOL
+        for x, y in zip(a, step_py(args)[:7]):
+            np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-13 * np.max(np.abs(x)))
+
+
+# ---------------------------------------------------------------------------- bench program
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["paper", "complex"])
+def test_bench_program_on_generate_in_inputs(name, designs, builds, tmp_path):
+    """bench reads a generate_in file and writes outputs equal to the loaded library's (the same
+    object code) and within 1e-12 of Python."""
+    design = designs[name]
+    _, result, cfn = builds[name, "network"]
+    ctrl = codegen._controller(design, "network")
+    ref = codegen.controller_function(design)
+    args = random_inputs(design, ctrl, np.random.default_rng(11), 0.1, 0.5, (0.7, 0.7), 0.25)
+    cfn.generate_in(str(tmp_path / "in.txt"), [ca.DM(a) for a in args])
+    proc = _run([str(result.bench), str(tmp_path / "in.txt"), str(tmp_path / "out.txt"), "3"])
+    assert proc.returncode == 0, proc.stderr
+    assert re.search(r"us_per_call \d+\.\d+", proc.stdout)
+    flat = np.loadtxt(tmp_path / "out.txt")
+    sizes = [cfn.nnz_out(i) for i in range(cfn.n_out())]
+    assert flat.size == sum(sizes)
+    got = np.split(flat, np.cumsum(sizes)[:-1])
+    lib = Bound(cfn)(args)
+    for a, b in zip(lib, got):
+        np.testing.assert_array_equal(a, b)
+    errs = relative_errors(Bound(ref)(args), got, ref.name_out())
+    assert max(errs.values()) <= TOL, errs
+
+
+@needs_cc
+def test_bench_rejects_bad_input_files(builds, tmp_path):
+    bench = builds["complex", "network"][1].bench
+    (tmp_path / "short.txt").write_text("1.0\n2.0\n")
+    proc = _run([str(bench), str(tmp_path / "short.txt"), str(tmp_path / "o.txt")])
+    assert proc.returncode == 2 and "expected" in proc.stderr and not (tmp_path / "o.txt").exists()
+    proc = _run([str(bench)])
+    assert proc.returncode == 2 and "usage" in proc.stderr
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("make") is None, reason="make not installed")
+def test_generated_makefile_builds_and_runs(tiny, tmp_path):
+    """The Makefile alone (no toolkit) builds all three targets with the strict flags and runs."""
+    src = tmp_path / "gen"
+    codegen.generate(tiny, src)
+    work = tmp_path / "fw"
+    work.mkdir()
+    for f in ("controller_step.c", "controller_step.h", "controller_step_unit.c", "main.c", "Makefile"):
+        shutil.copy(src / f, work / f)
+    shutil.copy(src / "controller_step_in.txt", work / "controller_step_in.txt")
+    proc = _run(["make", "-j2", "OPT=-O1", "all", "run"], cwd=work)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for f in ("libcontroller_step.so", "libcontroller_step.a", "bench", "controller_step_out.txt"):
+        assert (work / f).exists()
+    assert " ".join(codegen.STRICT_FLAGS) in proc.stdout
+    assert "us per call" in proc.stdout
+
+
+# ---------------------------------------------------------------------------- the C itself
+
+
+@needs_cc
+def test_only_casadi_signature_warnings_are_silenced(builds):
+    """The raw CasADi file under the strict flags: its only diagnostics are -Wunused-parameter
+    (CasADi's fixed signature); the wrapper unit has none."""
+    out = builds["complex", "network"][0]
+    cc = codegen.find_compiler()
+    raw = _run([*cc, *codegen.STRICT_FLAGS, "-fsyntax-only", "controller_step.c"], cwd=out)
+    kinds = set(re.findall(r"\[(-W[\w=-]+)\]", raw.stderr))
+    assert raw.returncode != 0 and kinds  # the warnings the wrapper exists for are really there
+    assert kinds <= {"-Werror=unused-parameter", "-Wunused-parameter"}, raw.stderr[:2000]
+    unit = _run([*cc, *codegen.STRICT_FLAGS, "-fsyntax-only", "controller_step_unit.c"], cwd=out)
+    assert unit.returncode == 0 and unit.stderr == ""
+
+
+@needs_cc
+@pytest.mark.parametrize("name,kernels", COMBOS)
+def test_no_heap_and_no_4d_arrays(name, kernels, designs, builds):
+    """The call path needs libm only (no malloc), and no constant array is larger than a 2-D
+    (modes x nodes) matrix: the separable structure, not M x N x M x N kernel arrays."""
+    out = builds[name, kernels][0]
+    text = (out / "controller_step.c").read_text()
+    assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text)
+    if shutil.which("nm"):
+        undefined = _run(["nm", "-u", str(out / "controller_step.o")])
+        syms = {ln.split()[-1] for ln in undefined.stdout.splitlines() if ln.strip()}
+        assert not syms & {"malloc", "calloc", "realloc", "free"}, syms
+    g = designs[name].grid
+    side = max(g.M, g.N, g.actuator_nodes)
+    sizes = [int(n) for n in re.findall(r"static const casadi_real casadi_c\d+\[(\d+)\]", text)]
+    assert sizes and max(sizes) <= side * side, max(sizes)
+
+
+# ---------------------------------------------------------------------------- hash, reuse
+
+
+def _mtimes(d: Path) -> dict:
+    return {p.name: p.stat().st_mtime_ns for p in d.iterdir() if p.is_file()}
+
+
+@needs_cc
+def test_hash_reuse_and_regeneration(tiny, tmp_path):
+    design = tiny
+    out = tmp_path / "gen"
+    first = codegen.generate(design, out)
+    stamp = json.loads((out / codegen.STAMP).read_text())
+    assert first.regenerated and stamp["design_digest"] == design.digest() and stamp["kernels"] == "network"
+    b1 = codegen.build(out, opt="-O0")
+    before = _mtimes(out)
+    fn_old = codegen.load(out)
+
+    again = codegen.generate(design, out)
+    b2 = codegen.build(out, opt="-O0")
+    assert not again.regenerated and not b2.rebuilt and again.key == first.key
+    assert _mtimes(out) == before  # nothing rewritten
+    assert b1.rebuilt and b2.library == b1.library
+
+    target = dataclasses.replace(design.u.target, g=((-1, 0.3j), (1, 1.5 + 0j)))  # another formation
+    changed = design.replace(u=dataclasses.replace(design.u, target=target))
+    assert changed.digest() != design.digest()
+    third = codegen.generate(changed, out)
+    assert third.regenerated and third.key != first.key
+    assert json.loads((out / codegen.STAMP).read_text())["design_digest"] == changed.digest()
+    assert not (out / codegen.BUILD_STAMP).exists()  # the old build is gone with the old code
+    with pytest.raises(codegen.CodegenError):
+        codegen.load(out)
+    assert codegen.build(out, opt="-O0").rebuilt
+    fn_new = codegen.load(out)  # same path, new code: must not be the old library
+    ctrl = codegen._controller(design, "network")
+    args = random_inputs(design, ctrl, np.random.default_rng(5), 0.3, 1.0, (0.5, 0.5), 1.0)
+    old_u = Bound(fn_old)(args)[0]
+    new_u = Bound(fn_new)(args)[0]
+    ref_new = Bound(codegen.controller_function(changed))(args)[0]
+    assert not np.allclose(old_u, new_u)
+    np.testing.assert_allclose(new_u, ref_new, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref_new)))
+
+    assert codegen.codegen_key(design, "continuum")["key"] != codegen.codegen_key(design, "network")["key"]
+    # a damaged file is noticed and regenerated
+    with open(out / "controller_step.c", "a") as fh:
+        fh.write("/* edited */\n")
+    assert codegen.generate(changed, out).regenerated
+
+
+def test_key_depends_on_design_and_kernels_only_through_the_digest(designs):
+    a = codegen.codegen_key(designs["paper"])
+    b = codegen.codegen_key(load_design(DESIGNS["paper"]))
+    assert a == b and a["design_digest"] == designs["paper"].digest()
+    assert a["key"] != codegen.codegen_key(designs["complex"])["key"]
+    assert a["key"] != codegen.codegen_key(designs["paper"], function="law")["key"]
+
+
+@needs_cc
+def test_compiled_controller_caches_by_hash(tiny, tmp_path, monkeypatch):
+    design = tiny
+    monkeypatch.setenv("FORMATION_CACHE", str(tmp_path / "cache"))
+    fn = codegen.compiled_controller(design)
+    assert fn.name() == "controller_step" and fn.class_name() == "External"
+    entries = [p for p in (tmp_path / "cache" / "codegen").glob("controller_step-network-*") if p.is_dir()]
+    assert len(entries) == 1 and codegen.codegen_key(design)["key"][:20] in entries[0].name
+    mt = _mtimes(entries[0])
+    assert codegen.compiled_controller(design) is fn
+    codegen._COMPILED.clear()  # a new process: reuses the files, compiles nothing
+    fn2 = codegen.compiled_controller(design)
+    assert _mtimes(entries[0]) == mt and fn2.name_out() == fn.name_out()
+    assert entries[0] == codegen.cache_entry(design)
+
+
+@needs_cc
+def test_compiled_controller_reuses_the_session_builds(designs, builds, cache_root):
+    """compiled_controller finds the fixture's builds by hash: nothing is compiled again."""
+    out = builds["paper", "network"][0]
+    before = _mtimes(out)
+    fn = codegen.compiled_controller(designs["paper"], cache_dir=cache_root)
+    assert fn.class_name() == "External" and _mtimes(out) == before
+
+
+def test_compiled_controller_falls_back_without_compiler(tiny, monkeypatch):
+    design = tiny
+    monkeypatch.setenv("CC", "no-such-compiler-anywhere")
+    with pytest.warns(codegen.CompilerWarning, match="no C compiler"):
+        fn = codegen.compiled_controller(design)
+    ref = codegen.controller_function(design)
+    assert fn.name() == ref.name() and fn.name_in() == ref.name_in() and fn.class_name() != "External"
+    with warnings.catch_warnings(), pytest.raises(codegen.CompilerNotFound):
+        codegen.find_compiler("/nonexistent/bin/cc")
+
+
+# ---------------------------------------------------------------------------- CLI
+
+
+def _cli(args):
+    return CliRunner().invoke(codegen_cli, [str(a) for a in args])
+
+
+def _one_line_error(result) -> str:
+    assert result.exit_code == 2, result.output
+    err = result.stderr.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and "Traceback" not in result.output
+    return err
+
+
+@needs_cc
+def test_cli_generates_builds_and_reuses(tmp_path):
+    out = tmp_path / "c"
+    first = _cli([DESIGNS["complex"], "--out", out, "--opt", "-O0"])
+    assert first.exit_code == 0, first.output
+    assert "generated" in first.stdout and " MB" in first.stdout and "compile" in first.stdout
+    assert (out / "libcontroller_step.so").exists() and (out / "README.md").exists()
+    second = _cli([DESIGNS["complex"], "--out", out, "--opt", "-O0"])
+    assert second.exit_code == 0 and "reused" in second.stdout and "reused the build" in second.stdout
+
+
+def test_cli_missing_design(tmp_path):
+    err = _one_line_error(_cli([tmp_path / "nope.toml", "--out", tmp_path / "o"]))
+    assert "nope.toml" in err and not (tmp_path / "o").exists()
+
+
+def test_cli_invalid_design_names_the_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(DESIGNS["complex"].read_text().replace("rho = 0.1", "rho = 1.5"))
+    err = _one_line_error(_cli([bad, "--out", tmp_path / "o"]))
+    assert "adaptation.rho" in err and not (tmp_path / "o").exists()
+
+
+def test_cli_unwritable_out_dir(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    err = _one_line_error(_cli([DESIGNS["complex"], "--out", blocker / "sub", "--no-build"]))
+    assert "--out" in err and "not a directory" in err
+    if os.geteuid() != 0:  # root writes anywhere: the permission case only runs as a user
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        err = _one_line_error(_cli([DESIGNS["complex"], "--out", ro / "sub", "--no-build"]))
+        assert "--out" in err
+
+
+def test_cli_no_compiler(tmp_path, monkeypatch):
+    err = _one_line_error(_cli([DESIGNS["complex"], "--out", tmp_path / "o", "--cc", "no-such-cc"]))
+    assert "--cc" in err and "no C compiler" in err and not (tmp_path / "o").exists()
+    monkeypatch.setenv("CC", "no-such-cc")
+    err = _one_line_error(_cli([DESIGNS["complex"], "--out", tmp_path / "o"]))
+    assert "$CC" in err and not (tmp_path / "o").exists()
+
+
+def test_generate_leaves_no_partial_output_on_failure(designs, tmp_path, monkeypatch):
+    """A failure mid-generation leaves neither out_dir nor a temporary directory behind."""
+    out = tmp_path / "gen"
+
+    def boom(*a, **k):
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(codegen, "example_inputs", boom)
+    with pytest.raises(RuntimeError):
+        codegen.generate(designs["complex"], out)
+    assert list(tmp_path.iterdir()) == []

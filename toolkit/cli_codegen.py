@@ -1,0 +1,102 @@
+"""`formation codegen DESIGN --out DIR`: generate, build and describe the C controller step.
+
+Registered in cli.py with `main.add_command(codegen)`.  Exit codes: 0 success, 2 bad input (design
+file, output directory, compiler), one line on stderr and no traceback (docs/cli-codegen.md).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .codegen import DEFAULT_OPT, FUNCTIONS, STRICT_FLAGS, CodegenError, build, find_compiler, generate
+from .controller import KERNEL_FAMILIES
+from .design import DesignError, load_design
+
+__all__ = ["codegen"]
+
+
+def _fail(message: str, code: int = 2) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(code)
+
+
+def _size(nbytes: int) -> str:
+    return f"{nbytes / 1e6:.2f} MB" if nbytes >= 1e5 else f"{nbytes / 1e3:.1f} kB"
+
+
+@click.command("codegen")
+@click.argument("design_path", metavar="DESIGN")
+@click.option("--out", "out_dir", required=True, metavar="DIR", help="Directory for the generated files.")
+@click.option(
+    "--kernels",
+    type=click.Choice(KERNEL_FAMILIES),
+    default="network",
+    show_default=True,
+    help="Kernel family.",
+)
+@click.option(
+    "--function",
+    type=click.Choice(sorted(FUNCTIONS)),
+    default="step",
+    show_default=True,
+    help="step: control law and update law (controller_step); law: the control law alone (control_law).",
+)
+@click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
+@click.option(
+    "--opt",
+    type=click.Choice(["-O0", "-O1", "-O2", "-O3", "-Os"]),
+    default=DEFAULT_OPT,
+    show_default=True,
+    help="Optimisation level.",
+)
+@click.option("--no-build", is_flag=True, help="Write the sources only; do not compile.")
+@click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
+def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
+    """Generate C for one controller step of DESIGN into DIR, and build it.
+
+    DIR receives controller_step.c/.h (CasADi), a wrapper unit, a Makefile, main.c (benchmark),
+    README.md (embedding) and codegen.json (the design's hash).  Unchanged hash: nothing is
+    regenerated or rebuilt.
+    """
+    try:
+        design = load_design(design_path)
+    except DesignError as exc:
+        _fail(f"{design_path}: {exc}")
+    try:
+        if not no_build:
+            find_compiler(cc)
+        gen = generate(design, Path(out_dir), kernels=kernels, function=function, force=force)
+    except CodegenError as exc:
+        _fail(str(exc))
+    except (ValueError, ArithmeticError) as exc:  # kernels beyond what the design allows
+        _fail(f"{design_path}: cannot build the controller: {exc}")
+    src = Path(out_dir) / f"{gen.function}.c"
+    if gen.regenerated:
+        click.echo(
+            f"generated {src}: {_size(gen.c_bytes)}, {gen.c_lines} lines, "
+            f"{gen.n_instructions} MX instructions, in {gen.seconds:.2f} s"
+        )
+    else:
+        click.echo(f"reused {src}: {_size(gen.c_bytes)} (hash {gen.key[:12]} unchanged)")
+    w = gen.work
+    click.echo(
+        f"work arrays: sz_w = {w['sz_w']} doubles ({8 * w['sz_w'] / 1e3:.0f} kB), sz_iw = {w['sz_iw']}"
+    )
+    if no_build:
+        return
+    try:
+        res = build(out_dir, cc=cc, opt=opt, force=force)
+    except CodegenError as exc:
+        _fail(str(exc))
+    flags = " ".join((*STRICT_FLAGS, res.opt))
+    if res.rebuilt:
+        click.echo(
+            f"built {res.library.name}, {res.static_library.name if res.static_library else '(no ar: no .a)'}, "
+            f"bench with {res.cc} {flags}: compile {res.compile_seconds:.2f} s (total {res.total_seconds:.2f} s)"
+        )
+    else:
+        click.echo(f"reused the build in {out_dir} ({res.cc} {flags})")
+    click.echo(f"load it back: casadi.external({gen.function!r}, {str(res.library)!r})")
