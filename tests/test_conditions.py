@@ -364,3 +364,24 @@ def test_dot_v1_check_is_sharp_up_to_youngs_factor():
     V2 = 1e-6 * V1 / g.zeta1
     Dt = math.sqrt(2 * inp.rho * (V1 - g.zeta1 * V2))
     assert _dot_v_rhs(V2, Dt, g, inp) > 0
+
+
+def test_paper_bounds_as_casadi_expressions():
+    import casadi as ca
+
+    b1 = ca.SX.sym("b1")
+    f = ca.Function("b2p", [b1], [paper_b2_bound(b1, 0.1, 4.0)])
+    x = np.linspace(0, float(paper_b1_bound(0.1, 4.0)), 7)
+    np.testing.assert_allclose(np.asarray(f(x[None, :])).ravel(), paper_b2_bound(x, 0.1, 4.0), rtol=1e-14)
+
+
+def test_non_monotone_fallback_agrees_with_the_monotone_answer():
+    """If a coefficient were not monotone in D, the worst case is the delay-grid maximum of its
+    negative part; for a monotone one that maximum is at D_lo, so both paths must agree."""
+    cs = ConditionSet(SIGMA_PAPER, 0.1, 4.0)
+    rng = np.random.default_rng(5)
+    b1, b2 = cs.b1_bound() * rng.random(50), 1e-4 * rng.random(50)
+    before = cs.values(b1, b2)
+    cs.worst_index = [None] * len(cs.worst_index)
+    np.testing.assert_allclose(cs.values(b1, b2), before, rtol=1e-13, atol=1e-16)
+    assert float(cs.b2_bound(np.array(0.5 * cs.b1_bound()))) > 0

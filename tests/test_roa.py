@@ -186,3 +186,17 @@ def test_jsonable_writes_inf_and_refuses_nan():
     assert jsonable({"a": (math.inf, 1.0)}) == {"a": ["inf", 1.0]}
     with pytest.raises(ValueError, match="x.y"):
         jsonable({"x": {"y": math.nan}})
+
+
+def test_overflow_is_reported_as_inf_with_its_log(tmp_path):
+    """Kernels beyond exp(350): L1 overflows a double; JSON says "inf", log10 keeps the number."""
+    text = PAPER.read_text().replace("lam = 30\n", "lam = 80\n").replace("upper = 4.0", "upper = 8.0")
+    path = tmp_path / "extreme.toml"
+    path.write_text(text)
+    r = CliRunner().invoke(gains, [str(path), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["L1"] == "inf" and d["log10"]["L1"] > 308
+    assert d["M1"] == 0.0 and d["log10"]["M1"] < -308
+    assert d["log10"]["M1"] == pytest.approx(d["log10"]["mu1"] - d["log10"]["c_up"], abs=1e-9)
+    assert "nan" not in r.output.lower()

@@ -208,7 +208,7 @@ def deltas_at(
     delta1 = 0 at V1 = t1, delta2 at t2, delta3 at t5, delta4 at t3, delta5 at t4.
     """
     kappa1, zeta1 = _bounds(b1, b2, cs, inp)
-    logs = [math.log(x) for x in (b1, b2, eps1, kappa1, zeta1)]
+    logs = [math.log(x) for x in (b1, b2, eps1, kappa1, zeta1)]  # moderate numbers only
     terms = log_terms(*logs, inp, "corrected", NP)
     return _deltas(math.log(v1), *logs, inp, terms)
 
@@ -228,7 +228,8 @@ class GainConstants:
 
     b1: float
     b2: float
-    eps1: float
+    eps1: float  # 0.0 when below the double range: see log10_eps1
+    log10_eps1: float
     kappa1: float  # least V2 coefficient of (equ-P11-adp), worst case over D
     kappa1_paper_formula: float
     zeta1: float
@@ -239,7 +240,9 @@ class GainConstants:
     mu1_terms: tuple[float, ...]
     mu1: float
     active_term: int  # 1..5: which term of mu1 is the least
+    log10_mu1: float | None
     c_up: float
+    log10_c_up: float
     M1: float  # mu1 / c_up (< 0 when not valid: no region)
     log10_M1: float | None
     deltas: (
@@ -279,18 +282,32 @@ def eps1_bounds(b1: float, b2: float, cs: ConditionSet, inp: ChainInputs) -> dic
     return {"corrected": lc, "printed": lp}
 
 
-def gain_constants(cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, eps1: float) -> GainConstants:
+def gain_constants(
+    cs: ConditionSet,
+    inp: ChainInputs,
+    b1: float,
+    b2: float,
+    eps1: float | None = None,
+    *,
+    log_eps1: float | None = None,
+) -> GainConstants:
     """All constants of the chain at (b1, b2, eps1); raises if (b1, b2) is inadmissible.
 
+    eps1 may be given as its natural log instead (`log_eps1`: it can lie below the double range).
     An eps1 beyond its corrected bound is allowed (the printed bound admits such values): then
     `valid` is False and the corrected mu1 is not positive.
     """
     if tuple(cs.sigma) != SIGMA_PAPER:
         raise ConditionError("sigma: the chain's alpha1..alpha4 are printed for the paper's sigmas only")
     kappa1, zeta1 = _bounds(b1, b2, cs, inp)
-    if not (eps1 > 0 and math.isfinite(eps1)):
-        raise ConditionError(f"eps1: must be positive and finite, got {eps1}")
-    lb1, lb2, le1, lk, lz = (math.log(x) for x in (b1, b2, eps1, kappa1, zeta1))
+    if log_eps1 is None:
+        if eps1 is None or not (eps1 > 0 and math.isfinite(eps1)):
+            raise ConditionError(f"eps1: must be positive and finite, got {eps1}")
+        log_eps1 = math.log(eps1)
+    elif not math.isfinite(log_eps1):
+        raise ConditionError(f"eps1: its log must be finite, got {log_eps1}")
+    le1 = float(log_eps1)
+    lb1, lb2, lk, lz = (math.log(x) for x in (b1, b2, kappa1, zeta1))
     eb = eps1_bounds(b1, b2, cs, inp)
     cor = log_terms(lb1, lb2, le1, lk, lz, inp, "corrected", NP)
     pri = log_terms(lb1, lb2, le1, lk, lz, inp, "printed", NP)
@@ -309,7 +326,8 @@ def gain_constants(cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, eps
     return GainConstants(
         b1=b1,
         b2=b2,
-        eps1=eps1,
+        eps1=_exp(le1),
+        log10_eps1=le1 / math.log(10),
         kappa1=kappa1,
         kappa1_paper_formula=kappa1_paper_formula(b1, b2, inp.d_lo),
         zeta1=zeta1,
@@ -319,8 +337,10 @@ def gain_constants(cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, eps
         valid=bool(valid),
         mu1_terms=tc,
         mu1=min(tc),
-        active_term=int(np.argmin(tc)) + 1,
+        active_term=int(np.argmin(lt if valid else tc)) + 1,
+        log10_mu1=lmu / math.log(10) if valid else None,
         c_up=_exp(lcup),
+        log10_c_up=lcup / math.log(10),
         M1=min(tc) / _exp(lcup),
         log10_M1=(lmu - lcup) / math.log(10) if valid else None,
         deltas=_deltas(lmu, lb1, lb2, le1, lk, lz, inp, cor) if valid else None,
@@ -337,8 +357,11 @@ def gain_constants(cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, eps
     )
 
 
-def best_eps1(cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, margin: float = 1e-3) -> float:
-    """eps1 maximising the corrected mu1 at fixed (b1, b2), below (1 - margin) times its bound.
+def best_eps1(
+    cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, margin: float = 1e-3, log: bool = False
+) -> float:
+    """eps1 (its natural log when `log`) maximising the corrected mu1 at fixed (b1, b2), below
+    (1 - margin) times its bound.
 
     log t1 is concave in log eps1 and t5 decreases, so min_k t_k is unimodal in log eps1.
     """
@@ -351,7 +374,8 @@ def best_eps1(cs: ConditionSet, inp: ChainInputs, b1: float, b2: float, margin: 
         return -min(float(t[f"t{k}"]) for k in range(1, 6))
 
     res = minimize_scalar(neg_log_mu1, bounds=(hi - 60.0, hi), method="bounded", options={"xatol": 1e-11})
-    return math.exp(res.x if neg_log_mu1(res.x) <= neg_log_mu1(hi) else hi)
+    best = float(res.x) if neg_log_mu1(res.x) <= neg_log_mu1(hi) else hi
+    return best if log else math.exp(best)
 
 
 def paper_constants(cs: ConditionSet, inp: ChainInputs, margin: float = 1e-3) -> dict:
@@ -362,13 +386,12 @@ def paper_constants(cs: ConditionSet, inp: ChainInputs, margin: float = 1e-3) ->
     """
     b1 = 0.5 * float(paper_b1_bound(inp.d_lo, inp.d_hi))
     b2 = 0.5 * float(paper_b2_bound(b1, inp.d_lo, inp.d_hi))
-    corrected = gain_constants(cs, inp, b1, b2, best_eps1(cs, inp, b1, b2, margin))
-    e_printed = 0.5 * _exp(eps1_bounds(b1, b2, cs, inp)["printed"])
-    printed = gain_constants(cs, inp, b1, b2, e_printed)
+    corrected = gain_constants(cs, inp, b1, b2, log_eps1=best_eps1(cs, inp, b1, b2, margin, log=True))
+    printed = gain_constants(cs, inp, b1, b2, log_eps1=eps1_bounds(b1, b2, cs, inp)["printed"] - math.log(2))
     return {
         "b1": b1,
         "b2": b2,
-        "eps1_printed_midpoint": e_printed,
+        "eps1_printed_midpoint": printed.eps1,
         "corrected": corrected,
         "printed": printed,
     }

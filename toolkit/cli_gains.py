@@ -70,7 +70,11 @@ def _table(r: GainsReport) -> Table:
         ),
         ("b1", g.b1, "optimised"),
         ("b2", g.b2, "optimised"),
-        ("eps1", g.eps1, f"bound {g.eps1_bound:.6g} (printed {g.eps1_bound_printed:.6g})"),
+        (
+            "eps1",
+            g.eps1,
+            f"10^{g.log10_eps1:.3f}; bound {g.eps1_bound:.4g} (printed {g.eps1_bound_printed:.4g})",
+        ),
         ("kappa1", g.kappa1, f"printed formula {g.kappa1_paper_formula:.6g}"),
         ("zeta1", g.zeta1, "min{b1, D_lo, b2 D_lo}"),
     ]
@@ -84,8 +88,8 @@ def _table(r: GainsReport) -> Table:
         for k, (v, p) in enumerate(zip(g.mu1_terms, g.mu1_terms_printed))
     ]
     rows += [
-        ("mu1", g.mu1, "(equ-initial-coditions1), corrected"),
-        ("c_up", g.c_up, "max{max{b1, 2Dbar, b2 Dbar} R2, 1/(2 rho)}"),
+        ("mu1", g.mu1, f"(equ-initial-coditions1), corrected; 10^{g.log10_mu1:.3f}"),
+        ("c_up", g.c_up, f"max{{max{{b1, 2Dbar, b2 Dbar}} R2, 1/(2 rho)}}; 10^{g.log10_c_up:.3f}"),
         ("mu2", g.mu2, "printed: max{R1,1}/min{b1, D_lo, b2 D_lo, 1/(2 rho)}"),
         ("M1 printed formula", g.M1_paper_formula, "mu1_printed * mu2 at the optimum"),
         (

@@ -53,6 +53,8 @@ class ConditionError(ValueError):
 
 @dataclass(frozen=True)
 class CoefficientInfo:
+    """One coefficient of (equ-P11-adp): its key, the norm it multiplies, whether that norm is in V2."""
+
     key: str  # short name
     norm: str  # the norm it multiplies in (equ-P11-adp)
     in_v2: bool  # the norm is a term of V2 (equ-V0-ada), so the coefficient bounds kappa1

@@ -20,6 +20,8 @@ __all__ = ["GainsReport", "gains_report"]
 
 @dataclass(frozen=True)
 class GainsReport:
+    """Section 5 for one design: norms, the paper's bounds, the paper's choice, the optimum, the sigmas."""
+
     design: str
     digest: str
     margin: float
@@ -65,6 +67,9 @@ class GainsReport:
             },
             "area_ratio": self.paper.area_ratio,
             "log10": {
+                "eps1": g.log10_eps1,
+                "mu1": g.log10_mu1,
+                "c_up": g.log10_c_up,
                 "M1": g.log10_M1,
                 "M1_paper_choice": pc.log10_M1,
                 "L1": self.norms.log_L1 / math.log(10),

@@ -57,6 +57,8 @@ START_FRACTIONS = ((0.5, 0.5, 0.5), (0.9, 0.9, 0.3), (0.1, 0.1, 0.5), (0.95, 0.0
 
 @dataclass(frozen=True)
 class Optimum:
+    """The maximiser of ln M1 over (b1, b2, eps1), with the exact constants there and the multipliers."""
+
     b1: float
     b2: float
     eps1: float
@@ -179,18 +181,21 @@ def optimise_M1(
             solved.append(out)
     solved.sort(key=lambda xl: xl[0][6] - xl[0][5])  # best NLP objective first
     for x, lam in solved:  # the exact constants at the best admissible, valid solution
-        gc = gain_constants(cs, inp, *(math.exp(v) for v in x[:3]))
+        gc = gain_constants(cs, inp, math.exp(x[0]), math.exp(x[1]), log_eps1=float(x[2]))
         if gc.valid:
             break
     else:
         raise ConditionError("optimise_M1: no start converged to an admissible point")
     converged = len(solved)
-    lt = np.array([math.log(v) for v in gc.mu1_terms])
+    lt = log_terms(
+        *(math.log(v) for v in (gc.b1, gc.b2)), float(x[2]), math.log(gc.kappa1), math.log(gc.zeta1), inp
+    )
+    lt = np.array([float(lt[f"t{k}"]) for k in range(1, 6)])
     return Optimum(
         b1=gc.b1,
         b2=gc.b2,
         eps1=gc.eps1,
-        log_M1=float(lt.min() - math.log(gc.c_up)),
+        log_M1=float(gc.log10_M1 * math.log(10)),
         log_M1_solver=float(x[5] - x[6]),
         active_terms=tuple(int(k) + 1 for k in np.flatnonzero(lt - lt.min() <= 1e-9 * abs(lt.min()))),
         multipliers={n: float(v) for n, v in zip(prob.names, lam)},
