@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.chain import ChainInputs
+from toolkit.lyapunov import ChainInputs
 from toolkit.conditions import SIGMA_PAPER, ConditionSet
 from toolkit.design import load_design
 from toolkit.norms import proof_constants

@@ -14,7 +14,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from toolkit.chain import (
+from toolkit.lyapunov import (
     ChainInputs,
     alphas,
     best_eps1,

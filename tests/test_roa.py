@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from toolkit.chain import ChainInputs, best_eps1, gain_constants, paper_constants
+from toolkit.lyapunov import ChainInputs, best_eps1, gain_constants, paper_constants
 from toolkit.cli_gains import gains, jsonable
 from toolkit.conditions import COEFFICIENTS, SIGMA_PAPER, ConditionSet, coefficient_function
 from toolkit.design import parse_design

@@ -91,5 +91,9 @@ def check(design, as_json):
     con.print(f"verdict: [{colour}]{report.verdict}[/{colour}]")
 
 
+from .cli_gains import gains  # noqa: E402  (subcommands live beside their modules)
+
+main.add_command(gains)
+
 if __name__ == "__main__":  # pragma: no cover
     main()

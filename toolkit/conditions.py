@@ -11,7 +11,7 @@ admissibility, the exact bounds on b1 and b2, and the admissible area are linear
 The paper's closed-form bounds on b1, b2 (stated after (equ-P11-adp)) are `paper_b1_bound`,
 `paper_b2_bound`; `assess_paper_bounds` checks that they imply admissibility (soundness) and
 measures what they give up (conservatism).  The Lyapunov chain (equ-6-dot_V) -> (equ-V1-last) ->
-mu1 (equ-initial-coditions1) -> M1 lives in `toolkit.chain`.
+mu1 (equ-initial-coditions1) -> M1 lives in `toolkit.lyapunov`.
 """
 
 from __future__ import annotations

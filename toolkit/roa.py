@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from .chain import CA, NP, ChainInputs, GainConstants, eps1_bounds, gain_constants, log_terms
+from .lyapunov import CA, NP, ChainInputs, GainConstants, eps1_bounds, gain_constants, log_terms
 from .conditions import (
     COEFFICIENTS,
     SIGMA_PAPER,
