@@ -167,7 +167,7 @@ def test_gains_json_has_the_documented_keys(gains_json):
     assert d["M1"] == pytest.approx(d["mu1"] / d["c_up"], rel=1e-12)
     assert d["paper_bounds_sound"] is True and d["b2_conservatism"] > 100
     assert d["M1"] >= d["M1_paper_choice"] > 0
-    doc = (ROOT / "docs" / "cli-gains.md").read_text()
+    doc = (ROOT / "docs" / "cli.md").read_text()
     for k in KEYS:
         assert f"`{k}`" in doc, k
 
