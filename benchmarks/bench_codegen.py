@@ -1,0 +1,494 @@
+"""Speed of the controller step: compiled C, CasADi from Python, and a naive dense evaluation.
+
+    python benchmarks/bench_codegen.py [--design designs/paper.toml] [--kernels network] [--json out.json]
+
+One run prints, for the design's M x N two-field controller:
+* the generated C: size, lines, and compile time of the object file at -O1, -O2, -O3 (strict flags);
+* microseconds per call of the full step (`bench`, at each level) and of the control law alone;
+* the CasADi MX Function called from Python (plain call, and through `Function.buffer()`), and
+  the compiled library called from Python the same two ways;
+* a naive dense evaluation of the paper's (equ-disU) in numpy: for every new Dh the kernel tables
+  gamma_n(1, s_m) and p_n(1, tau_k) are summed from the kernel series (toolkit.kernels), the
+  angular sums are carried out to full gamma_{j,m,l} (N x M x N) and gamma'_{j,k,l} (N x K+1 x N)
+  arrays, and U_j is the double sum over (m, l) and (k, l);
+* the ratios, and the issue's targets (law <= 5 us, step <= 50 us, >= 100x faster than naive);
+* the largest relative difference C vs Python over random inputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from toolkit import codegen
+from toolkit.design import load_design
+from toolkit.network import angular_modes, from_angular_modes, theta_grid
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGETS = {"law_us": 5.0, "step_us": 50.0, "naive_ratio": 100.0}
+
+
+# ---------------------------------------------------------------------------- timing
+
+
+def best_time(fn, min_batch: float = 0.05, batches: int = 5) -> float:
+    """Seconds per call: calibrated batches of about min_batch seconds, best of `batches`."""
+    fn()
+    n = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        if time.perf_counter() - t0 > min_batch or n > 1 << 20:
+            break
+        n *= 2
+    best = float("inf")
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+class Bound:
+    """fn with numpy buffers bound once (Function.buffer(), CASADI-NOTES)."""
+
+    def __init__(self, fn: ca.Function, args):
+        self.buf, self.trigger = fn.buffer()
+        self.ins = [np.asarray(a, dtype=float).ravel(order="F").copy() for a in args]
+        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, memoryview(a))
+
+    def __call__(self):
+        self.trigger()
+        return self.outs
+
+
+def run_bench(result: codegen.BuildResult, fn: ca.Function, args, workdir: Path) -> float:
+    """Microseconds per call reported by the generated bench program."""
+    fn.generate_in(str(workdir / "in.txt"), [ca.DM(a) for a in args])
+    proc = subprocess.run(
+        [str(result.bench), str(workdir / "in.txt"), str(workdir / "out.txt")],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return float(re.search(r"us_per_call ([0-9.eE+-]+)", proc.stdout).group(1))
+
+
+# ---------------------------------------------------------------------------- naive (equ-disU)
+
+
+class NaiveDense:
+    """(equ-disU) as written: w_M U_j = sum_m sum_l a_m gamma_{j,m,l} phi_{m,l}
+    + Dh sum_k sum_l a'_k gamma'_{j,k,l} vartheta_{k,l}, with the 3-index kernel arrays rebuilt
+    from the kernel series for every Dh.  vartheta at tau = 1 is w_M U itself, so the k = K
+    term is moved to the left and an N x N system is solved.  The weights a are the trapezoid
+    rule (exact for the network kernels); a' is the trapezoid rule on the actuator grid, where
+    the controller integrates p exactly against the piecewise-linear vartheta: the two differ
+    by that quadrature error only (printed)."""
+
+    def __init__(self, ctrl, name: str):
+        law = ctrl.laws[name]
+        self.law, self.K, self.N, self.M = law, ctrl.K, law.N, law.M
+        ser = law.series
+        part = (
+            (lambda x: np.asarray(x, dtype=complex)) if ser.complex_valued else np.real
+        )  # real where it suffices
+        self.sigma = part(ser.sigma)
+        self.gain = part(ser.gain)
+        self.coef = part(ser.input_gain * ser.gain)
+        self.mu = law.mu
+        h = 1.0 / (self.M - 1)
+        s = np.arange(1, self.M - 1) * h
+        self.sines = np.sin(np.outer(ser.wavenumber, s))  # I x m
+        self.tau = np.arange(self.K + 1) / self.K
+        th = theta_grid(self.N)
+        n = angular_modes(self.N)
+        self.phase = np.exp(1j * n[None, None, :] * (th[:, None, None] - th[None, :, None]))  # j, l, n
+        self.a = np.full(self.M - 2, h)
+        d = 1.0 / self.K
+        self.a_prime = np.full(self.K + 1, d)
+        self.a_prime[[0, -1]] = d / 2
+        self.w = law.weights
+        self.ubar = law.formation
+
+    def kernel_arrays(self, dhat: float, weights=None):
+        """gamma_{j,m,l} = (1/N) sum_n gamma_n(1, s_m) e^{jn(th_j - th_l)}, gamma'_{j,k,l} likewise
+        from p_n(1, tau_k) (or from given per-mode weights n x K+1, for the validation)."""
+        rate = self.sigma[None, :] - self.mu[:, None]  # n x i
+        g_n = 2.0 * (np.exp(dhat * rate) * self.gain) @ self.sines  # n x m: gamma_n(1, s_m)
+        if weights is None:  # p_n(1, tau_k) = sum_i b_i kappa_i exp(Dh (sigma_i - mu_n)(1 - tau_k))
+            p_n = np.einsum("i,nik->nk", self.coef, np.exp(dhat * rate[:, :, None] * (1 - self.tau)))
+        else:
+            p_n = weights
+        gamma = np.tensordot(self.phase, g_n, axes=([2], [0])) / self.N  # j, l, m
+        gamma_p = np.tensordot(self.phase, p_n, axes=([2], [0])) / self.N  # j, l, k
+        return gamma, gamma_p
+
+    def __call__(self, positions: np.ndarray, vt_modes: np.ndarray, dhat: float, weights=None) -> np.ndarray:
+        """U at the leaders.  weights: the controller's exact product-integration weights per
+        mode (n x K+1, dtau included); None: p_n at the nodes times the trapezoid weights a'."""
+        gamma, gamma_p = self.kernel_arrays(dhat, weights)
+        a_prime = self.a_prime if weights is None else np.ones(self.K + 1)
+        phi = self.w[1:-1, None] * (positions[1:-1] - self.ubar[1:-1])  # m x l
+        hist = from_angular_modes(vt_modes, axis=-1)  # K x N physical, tau_0 .. tau_{K-1}
+        rhs = np.einsum("jlm,m,ml->j", gamma, self.a, phi)
+        rhs = rhs + dhat * np.einsum("jlk,k,kl->j", gamma_p[:, :, :-1], a_prime[:-1], hist)
+        lhs = np.eye(self.N) - dhat * a_prime[-1] * gamma_p[:, :, -1]
+        return np.linalg.solve(lhs, rhs) / self.w[-1]
+
+
+def census(fn: ca.Function) -> dict:
+    """Operation count of an MX Function: multiply-adds of every matrix product (nonzeros of the
+    right factor times those of the matching columns of the left), grouped by shape; elements of
+    psi and other sub-Function calls; exponentials."""
+    groups: dict = {}
+    calls: dict = {}
+    exps = 0
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        if op == ca.OP_MTIMES:
+            x = fn.instruction_MX(k)
+            a, b = x.dep(1), x.dep(2)
+            col = np.diff(np.asarray(a.sparsity().colind()))
+            cost = int(col[np.asarray(b.sparsity().row(), dtype=int)].sum()) if b.nnz() else 0
+            key = " @ ".join(f"{m.size1()}x{m.size2()}{'c' if m.is_constant() else ''}" for m in (a, b))
+            n, c = groups.get(key, (0, 0))
+            groups[key] = (n + 1, c + cost)
+        elif op == ca.OP_CALL:
+            f = fn.instruction_MX(k).which_function()
+            calls[f.name()] = calls.get(f.name(), 0) + 1
+        elif op == ca.OP_EXP:
+            exps += fn.instruction_MX(k).nnz()
+    top = sorted(groups.items(), key=lambda kv: -kv[1][1])
+    return {
+        "macs": sum(c for _, c in groups.values()),
+        "products": sum(n for n, _ in groups.values()),
+        "top": [(k, n, c) for k, (n, c) in top[:4]],
+        "calls": calls,
+        "exp": exps,
+    }
+
+
+def exact_weights(law, dhat: float) -> np.ndarray:
+    """The controller's product-integration weights of vartheta(tau_k) per mode (N x K+1), read
+    off its A, B arrays (controller.FieldLaw.control_law): for validating the dense evaluation."""
+    arrays = law.kernel_arrays(dhat)
+
+    def dense(x):
+        return np.asarray(ca.DM(x.re)) + (1j * np.asarray(ca.DM(x.im)) if x.im is not None else 0.0)
+
+    A, B = dense(arrays["A"]), dense(arrays["B"])
+    K = A.shape[1]
+    W = np.zeros((A.shape[0], K + 1), dtype=complex)
+    for k in range(K):
+        W[:, k] = B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)
+    W[:, K] = A[:, 0]
+    return W
+
+
+# ---------------------------------------------------------------------------- main
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, load average {load:.1f}"
+
+
+def random_args(design, ctrl, rng, law=False):
+    args = [np.asarray(a) for a in codegen.example_inputs(design, "network", "law" if law else "step")]
+    M, N, K = design.grid.M, design.grid.N, ctrl.K
+    scale = rng.uniform(0.0, 0.3)
+    for i in range(3):
+        args[i] = args[i] + scale * rng.standard_normal((M, N))
+    amp = 10.0 ** rng.uniform(-2, 2)
+    vu = ctrl.actuator_modes(amp * (rng.standard_normal((K, N)) + 1j * rng.standard_normal((K, N))))
+    vz = ctrl.actuator_modes(amp * rng.standard_normal((K, N)))
+    args[3:7] = [vu.real, vu.imag, vz.real, vz.imag]
+    d = rng.uniform(design.delay.lower, design.delay.upper)
+    args[7] = np.array([d, d])
+    return args
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--design", default=str(ROOT / "designs" / "paper.toml"))
+    ap.add_argument("--kernels", default="network", choices=["network", "continuum"])
+    ap.add_argument("--errors", type=int, default=200, help="random inputs for the C-vs-Python check")
+    ap.add_argument("--json", default=None, help="also write the numbers to this file")
+    ap.add_argument(
+        "--markdown",
+        default=None,
+        help="rewrite the section between <!-- bench:start --> and <!-- bench:end --> of this file",
+    )
+    opts = ap.parse_args(argv)
+
+    design = load_design(opts.design)
+    cc = codegen.find_compiler()
+    ver = subprocess.run([*cc, "--version"], check=False, capture_output=True, text=True).stdout.splitlines()[
+        0
+    ]
+    ctrl = codegen._controller(design, opts.kernels)
+    g = design.grid
+    res: dict = {
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "machine": machine(),
+        "compiler": ver,
+        "casadi": ca.__version__,
+        "design": design.name,
+        "kernels": opts.kernels,
+        "grid": f"{g.M} x {g.N}, K = {ctrl.K}",
+    }
+    print(f"{res['date']}  {res['machine']}\n{ver}; CasADi {ca.__version__}")
+    print(f"design {design.name} ({res['grid']}), {opts.kernels} kernels\n")
+
+    step_py = codegen.controller_function(design, opts.kernels)
+    law_py = codegen.controller_function(design, opts.kernels, "law")
+    res["census"] = {"step": census(step_py), "law": census(law_py)}
+    args = [np.asarray(a) for a in codegen.example_inputs(design, opts.kernels)]
+
+    with tempfile.TemporaryDirectory(prefix="bench-codegen-") as tmp:
+        tmp = Path(tmp)
+        gen = codegen.generate(design, tmp / "step", opts.kernels)
+        res["c_bytes"], res["c_lines"] = gen.c_bytes, gen.c_lines
+        res["sz_w"] = gen.work["sz_w"]
+        c_text = (tmp / "step" / "controller_step.c").read_text()
+        sizes = [int(n) for n in re.findall(r"static const casadi_real casadi_c\d+\[(\d+)\]", c_text)]
+        side = max(g.M, g.N, ctrl.K + 1)
+        res["largest_constant"] = {"entries": max(sizes), "bound": side * side, "gamma_jml": g.N * g.M * g.N}
+        print(
+            f"generated C: {gen.c_bytes / 1e6:.2f} MB, {gen.c_lines} lines, work {8 * gen.work['sz_w'] / 1e3:.0f} kB"
+        )
+        res["levels"] = {}
+        for opt in ("-O1", "-O2", "-O3"):
+            b = codegen.build(tmp / "step", opt=opt)
+            us = run_bench(b, step_py, args, tmp)
+            res["levels"][opt] = {"compile_s": b.compile_seconds, "step_us": us}
+            print(f"  {opt}: compile {b.compile_seconds:6.2f} s, step {us:9.1f} us/call (bench)")
+        step_c_us = res["levels"]["-O3"]["step_us"]
+        step_c = codegen.load(tmp / "step")
+
+        lgen = codegen.generate(design, tmp / "law", opts.kernels, function="law")
+        lb = codegen.build(tmp / "law", opt="-O3")
+        law_c_us = run_bench(lb, law_py, args[:-1], tmp)
+        law_c = codegen.load(tmp / "law")
+        res["law"] = {"c_bytes": lgen.c_bytes, "compile_s": lb.compile_seconds, "us": law_c_us}
+        print(
+            f"control law alone: {lgen.c_bytes / 1e6:.2f} MB, compile {lb.compile_seconds:.2f} s, {law_c_us:.1f} us/call"
+        )
+
+        # ---- called from Python
+        dm_args = [ca.DM(a) for a in args]
+        t = {
+            "C step, bench": step_c_us * 1e-6,
+            "C law, bench": law_c_us * 1e-6,
+            "C step, Python buffer()": best_time(Bound(step_c, args)),
+            "C step, Python plain call": best_time(lambda: step_c(*args)),
+            "C step, Python call with DM": best_time(lambda: step_c(*dm_args)),
+            "MX step, Python buffer()": best_time(Bound(step_py, args), min_batch=0.2, batches=3),
+            "MX step, Python plain call": best_time(lambda: step_py(*args), min_batch=0.2, batches=3),
+            "MX law, Python buffer()": best_time(Bound(law_py, args[:-1]), min_batch=0.2, batches=3),
+            "C law, Python buffer()": best_time(Bound(law_c, args[:-1])),
+        }
+
+        # ---- naive dense (equ-disU), both fields, new Dh every call
+        naive = {f: NaiveDense(ctrl, f) for f in ("u", "z")}
+        pos = {"u": args[0] + 1j * args[1], "z": args[2]}
+        vt = {"u": args[3] + 1j * args[4], "z": args[5] + 1j * args[6]}
+        counter = [0]
+
+        def naive_step():
+            counter[0] += 1
+            dh = float(np.ravel(args[7])[0]) * (1 + 1e-9 * counter[0])
+            return {f: naive[f](pos[f], vt[f], dh) for f in ("u", "z")}
+
+        t["naive dense (equ-disU), numpy"] = best_time(naive_step, min_batch=0.3, batches=3)
+        exact = [np.asarray(r).ravel() for r in law_py(*args[:-1])]
+        exact = {"u": exact[0] + 1j * exact[1], "z": exact[2]}
+        dh0 = float(np.ravel(args[7])[0])
+
+        def rel(a, b):
+            return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+        res["naive_vs_exact"] = {f: rel(naive[f](pos[f], vt[f], dh0), exact[f]) for f in ("u", "z")}
+        res["dense_exact_weights_vs_exact"] = {
+            f: rel(naive[f](pos[f], vt[f], dh0, exact_weights(ctrl.laws[f], dh0)), exact[f])
+            for f in ("u", "z")
+        }
+
+        # ---- C vs Python on random inputs
+        rng = np.random.default_rng(2024)
+        worst = 0.0
+        bc, bp = Bound(step_c, args), Bound(step_py, args)
+        for _ in range(opts.errors):
+            a = random_args(design, ctrl, rng)
+            for b_ in (bc, bp):
+                for dst, src in zip(b_.ins, a):
+                    dst[:] = np.asarray(src, dtype=float).ravel(order="F")
+            oc, op = [o.copy() for o in bc()], [o.copy() for o in bp()]
+            for x, y in zip(oc, op):
+                fin = np.isfinite(y)
+                assert np.array_equal(fin, np.isfinite(x))
+                if fin.any() and np.max(np.abs(y[fin])) > 0:
+                    worst = max(worst, float(np.max(np.abs(x[fin] - y[fin])) / np.max(np.abs(y[fin]))))
+        res["max_rel_error"] = worst
+        res["error_inputs"] = opts.errors
+
+    res["us"] = {k: v * 1e6 for k, v in t.items()}
+    print("\nmicroseconds per call")
+    base = t["C step, bench"]
+    for k, v in t.items():
+        print(f"  {k:34s} {v * 1e6:12.1f} us   {v / base:9.2f} x C step")
+    nv_t = t["naive dense (equ-disU), numpy"]
+    ratios = {
+        "naive / C step": nv_t / t["C step, bench"],
+        "naive / C law": nv_t / t["C law, bench"],
+        "MX buffer / C step": t["MX step, Python buffer()"] / t["C step, bench"],
+        "MX plain / C step": t["MX step, Python plain call"] / t["C step, bench"],
+    }
+    res["ratios"] = ratios
+    print("\nratios")
+    for k, v in ratios.items():
+        print(f"  {k:34s} {v:9.1f}")
+    ne, de = res["naive_vs_exact"], res["dense_exact_weights_vs_exact"]
+    print(
+        f"\nnaive (node values of p x trapezoid) vs the exact law: max relative difference u {ne['u']:.2g}, "
+        f"z {ne['z']:.2g}\n  the same dense evaluation with the controller's product-integration weights: "
+        f"u {de['u']:.2g}, z {de['z']:.2g} (so the difference is the quadrature of the steep p_n(1, tau))"
+    )
+    print(f"C vs Python, {opts.errors} random inputs: max relative error {worst:.3g}")
+    met = {
+        f"control law <= {TARGETS['law_us']:g} us": law_c_us <= TARGETS["law_us"],
+        f"full step <= {TARGETS['step_us']:g} us": step_c_us <= TARGETS["step_us"],
+        f">= {TARGETS['naive_ratio']:g}x faster than naive (C law)": ratios["naive / C law"]
+        >= TARGETS["naive_ratio"],
+        f">= {TARGETS['naive_ratio']:g}x faster than naive (C step)": ratios["naive / C step"]
+        >= TARGETS["naive_ratio"],
+    }
+    res["targets"] = met
+    for which, us_c in (("step", step_c_us), ("law", law_c_us)):
+        c = res["census"][which]
+        c["gmac_per_s"] = c["macs"] / (us_c * 1e-6) / 1e9
+        top = ", ".join(f"{k} x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
+        print(
+            f"{which}: {c['macs'] / 1e6:.2f} M multiply-adds in {c['products']} products ({top}); "
+            f"{c['gmac_per_s']:.2f} G/s at the measured C time; calls {c['calls']}; {c['exp']} exp"
+        )
+    print("\ntargets")
+    for k, v in met.items():
+        print(f"  {k:40s} {'met' if v else 'MISSED'}")
+    if opts.json:
+        Path(opts.json).write_text(json.dumps(res, indent=2))
+    if opts.markdown:
+        update_markdown(Path(opts.markdown), markdown(res))
+    return res
+
+
+def markdown(res: dict) -> str:
+    """The numbers of one run as Markdown tables (docs/codegen.md includes them verbatim)."""
+    us, lv, law, ratios = res["us"], res["levels"], res["law"], res["ratios"]
+    levels = ("-O1", "-O2", "-O3")
+    compile_cells = " | ".join(f"{lv[o]['compile_s']:.2f} s" for o in levels)
+    step_cells = " | ".join(f"{lv[o]['step_us']:.1f}" for o in levels)
+    step_us = lv["-O3"]["step_us"]
+    ne, de = res["naive_vs_exact"], res["dense_exact_weights_vs_exact"]
+    lines = [
+        f"Measured {res['date']} on {res['machine']}; {res['compiler']}; CasADi {res['casadi']}.",
+        f"Design `{res['design']}` ({res['grid']}), {res['kernels']} kernels; "
+        + "`python benchmarks/bench_codegen.py --markdown docs/codegen.md`.",
+        "",
+        "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 |",
+        "|---|---|---|---|---|---|---|",
+        f"| `controller_step` | {res['c_bytes'] / 1e6:.2f} MB | {res['c_lines']} | {8 * res['sz_w'] / 1e3:.0f} kB"
+        + f" | {compile_cells} |",
+        f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s |",
+        "",
+        f"Largest constant array in the C: {res['largest_constant']['entries']} entries "
+        + f"(max(M, N, K+1)^2 = {res['largest_constant']['bound']}; one gamma_(j,m,l) array of (equ-disU) "
+        + f"would have {res['largest_constant']['gamma_jml']}).",
+        "",
+        "| full step, compiled C (`bench`) | -O1 | -O2 | -O3 |",
+        "|---|---|---|---|",
+        f"| us per step | {step_cells} |",
+        "",
+        "| variant | us per call | / C step |",
+        "|---|---|---|",
+    ]
+    base = us["C step, bench"]
+    lines += [f"| {k} | {v:.1f} | {v / base:.2f} |" for k, v in us.items()]
+    lines += ["", "| ratio | value |", "|---|---|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in ratios.items()]
+    lines += [
+        "",
+        "| graph | multiply-adds in products | largest products (shape x count: multiply-adds) "
+        + "| rate at the C time | sub-Function calls |",
+        "|---|---|---|---|---|",
+    ]
+    for which in ("step", "law"):
+        c = res["census"][which]
+        top = "; ".join(f"`{k}` x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
+        calls = ", ".join(f"`{k}` x{v}" for k, v in c["calls"].items())
+        lines.append(
+            f"| {which} | {c['macs'] / 1e6:.2f} M in {c['products']} | {top} | "
+            f"{c['gmac_per_s']:.2f} G/s | {calls} |"
+        )
+    lines += [
+        "",
+        "| target (issue 5) | measured | |",
+        "|---|---|---|",
+        f"| control law <= {TARGETS['law_us']:g} us | {law['us']:.1f} us | {_met(law['us'] <= TARGETS['law_us'])} |",
+        f"| full step <= {TARGETS['step_us']:g} us | {step_us:.1f} us | {_met(step_us <= TARGETS['step_us'])} |",
+        f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C law (like for like: both compute U) "
+        + f"| {ratios['naive / C law']:.1f}x | {_met(ratios['naive / C law'] >= TARGETS['naive_ratio'])} |",
+        f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C full step (U and the update law) "
+        + f"| {ratios['naive / C step']:.1f}x | {_met(ratios['naive / C step'] >= TARGETS['naive_ratio'])} |",
+        "",
+        f"C vs Python on {res['error_inputs']} random inputs: max relative error {res['max_rel_error']:.3g}.  "
+        + "Naive (equ-disU) (node values of p_n(1, tau) with trapezoid weights) vs the exact law: "
+        + f"u {ne['u']:.2g}, z {ne['z']:.2g}; the same dense evaluation with the controller's "
+        + f"product-integration weights: u {de['u']:.2g}, z {de['z']:.2g}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "**missed**"
+
+
+def update_markdown(path: Path, block: str) -> None:
+    """Replace the text between the bench markers (written atomically)."""
+    text = path.read_text(encoding="utf-8")
+    start, end = "<!-- bench:start -->\n", "<!-- bench:end -->"
+    i, j = text.index(start) + len(start), text.index(end)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text[:i] + block + text[j:], encoding="utf-8")
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
