@@ -308,16 +308,23 @@ def test_only_casadi_signature_warnings_are_silenced(builds):
 
 @needs_cc
 @pytest.mark.parametrize("name,kernels", COMBOS)
-def test_no_heap_and_no_4d_arrays(name, kernels, designs, builds):
-    """The call path needs libm only (no malloc), and no constant array is larger than a 2-D
-    (modes x nodes) matrix: the separable structure, not M x N x M x N kernel arrays."""
+def test_no_heap_no_globals_no_4d_arrays(name, kernels, designs, builds):
+    """The call path needs libm only (no malloc), keeps no mutable global state, and no constant
+    array is larger than a 2-D (modes x nodes) matrix: the separable structure, not M x N x M x N
+    kernel arrays."""
     out = builds[name, kernels][0]
     text = (out / "controller_step.c").read_text()
     assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text)
+    # no mutable global state (the README's thread-safety claim): every static object is const
+    statics = [ln for ln in text.splitlines() if re.match(r"\s*static\s", ln) and "(" not in ln]
+    assert statics and all("const" in ln for ln in statics), [ln for ln in statics if "const" not in ln]
     if shutil.which("nm"):
         undefined = _run(["nm", "-u", str(out / "controller_step.o")])
         syms = {ln.split()[-1] for ln in undefined.stdout.splitlines() if ln.strip()}
         assert not syms & {"malloc", "calloc", "realloc", "free"}, syms
+        table = _run(["nm", str(out / "controller_step.o")]).stdout.splitlines()
+        writable = [ln for ln in table if len(ln.split()) == 3 and ln.split()[1] in "BbDdCGgSs"]
+        assert not writable, writable  # no writable data: constants only
     g = designs[name].grid
     side = max(g.M, g.N, g.actuator_nodes)
     sizes = [int(n) for n in re.findall(r"static const casadi_real casadi_c\d+\[(\d+)\]", text)]
