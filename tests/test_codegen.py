@@ -450,6 +450,28 @@ def test_cli_generates_builds_and_reuses(tmp_path):
     assert second.exit_code == 0 and "reused" in second.stdout and "reused the build" in second.stdout
 
 
+def test_cli_no_build_writes_sources_only(tmp_path):
+    out = tmp_path / "src"
+    res = _cli([DESIGNS["complex"], "--out", out, "--no-build", "--cc", "no-such-cc"])  # no compiler needed
+    assert res.exit_code == 0, res.output
+    assert (out / "controller_step.c").exists() and (out / "Makefile").exists()
+    assert not (out / "libcontroller_step.so").exists() and not (out / codegen.BUILD_STAMP).exists()
+
+
+@needs_cc
+def test_failed_build_is_one_line_and_leaves_no_outputs(tiny, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(tiny, out)
+    with pytest.raises(codegen.CodegenError, match="build: .*failed") as err:
+        codegen.build(out, opt="-O0", cc=f"{codegen.find_compiler()[0]} -Dcasadi_real=struct")
+    assert "\n" not in str(err.value) and (out / "build.log").exists()
+    assert (
+        not list(out.glob("*.so"))
+        and not list(out.glob(".*.tmp"))
+        and not (out / codegen.BUILD_STAMP).exists()
+    )
+
+
 def test_cli_missing_design(tmp_path):
     err = _one_line_error(_cli([tmp_path / "nope.toml", "--out", tmp_path / "o"]))
     assert "nope.toml" in err and not (tmp_path / "o").exists()

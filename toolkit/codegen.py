@@ -509,15 +509,21 @@ def build(out_dir, cc: str | None = None, opt: str = DEFAULT_OPT, force: bool = 
     tmp = {p: out_dir / f".{path.name}.tmp" for p, path in outs.items()}
     obj, so, lib, bench = (tmp[p] for p in _BUILD_OUTPUTS)
     t0 = time.perf_counter()
-    compile_s = _run([*cmd, *flags, "-fPIC", "-c", f"{fname}_unit.c", "-o", obj.name], out_dir, log)
-    _run([*cmd, "-shared", "-o", so.name, obj.name, "-lm"], out_dir, log)
-    ar = shlex.split(os.environ.get("AR") or "ar")
-    static = shutil.which(ar[0]) is not None
-    if static:
-        with contextlib.suppress(FileNotFoundError):
-            lib.unlink()
-        _run([*ar, "rcs", lib.name, obj.name], out_dir, log)
-    _run([*cmd, *flags, "main.c", obj.name, "-o", bench.name, "-lm"], out_dir, log)
+    try:
+        compile_s = _run([*cmd, *flags, "-fPIC", "-c", f"{fname}_unit.c", "-o", obj.name], out_dir, log)
+        _run([*cmd, "-shared", "-o", so.name, obj.name, "-lm"], out_dir, log)
+        ar = shlex.split(os.environ.get("AR") or "ar")
+        static = shutil.which(ar[0]) is not None
+        if static:
+            with contextlib.suppress(FileNotFoundError):
+                lib.unlink()
+            _run([*ar, "rcs", lib.name, obj.name], out_dir, log)
+        _run([*cmd, *flags, "main.c", obj.name, "-o", bench.name, "-lm"], out_dir, log)
+    except BaseException:
+        for path in tmp.values():  # a failed build leaves no half-built outputs
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        raise
     total = time.perf_counter() - t0
     produced = {}
     for p, path in outs.items():
