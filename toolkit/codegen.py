@@ -116,6 +116,8 @@ class CompilerWarning(UserWarning):
 
 @dataclass(frozen=True)
 class GenerateResult:
+    """What `generate` wrote (or found unchanged): the key, the size of the C, its work sizes."""
+
     out_dir: Path
     key: str
     function: str
@@ -129,6 +131,8 @@ class GenerateResult:
 
 @dataclass(frozen=True)
 class BuildResult:
+    """What `build` produced (or reused): the libraries, bench, the compiler and compile times."""
+
     out_dir: Path
     key: str
     library: Path
