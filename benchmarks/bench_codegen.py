@@ -29,6 +29,11 @@ import tempfile
 import time
 from pathlib import Path
 
+# Single-threaded BLAS for the numpy baseline (set before numpy loads it): the C is
+# single-threaded, and on a shared 2-core machine a threaded BLAS makes the timing swing.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import casadi as ca
 import numpy as np
 
@@ -327,7 +332,7 @@ def main(argv=None) -> dict:
             dh = float(np.ravel(args[7])[0]) * (1 + 1e-9 * counter[0])
             return {f: naive[f](pos[f], vt[f], dh) for f in ("u", "z")}
 
-        t["naive dense (equ-disU), numpy"] = best_time(naive_step, min_batch=0.3, batches=3)
+        t["naive dense (equ-disU), numpy"] = best_time(naive_step, min_batch=0.3, batches=5)
         exact = [np.asarray(r).ravel() for r in law_py(*args[:-1])]
         exact = {"u": exact[0] + 1j * exact[1], "z": exact[2]}
         dh0 = float(np.ravel(args[7])[0])
