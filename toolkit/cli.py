@@ -91,9 +91,11 @@ def check(design, as_json):
     con.print(f"verdict: [{colour}]{report.verdict}[/{colour}]")
 
 
-from .cli_gains import gains  # noqa: E402  (subcommands live beside their modules)
+from .cli_codegen import codegen  # noqa: E402  (subcommands live beside their modules)
+from .cli_gains import gains  # noqa: E402
 
 main.add_command(gains)
+main.add_command(codegen)
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,7 +1,7 @@
 """`formation codegen DESIGN --out DIR`: generate, build and describe the C controller step.
 
 Registered in cli.py with `main.add_command(codegen)`.  Exit codes: 0 success, 2 bad input (design
-file, output directory, compiler), one line on stderr and no traceback (docs/cli-codegen.md).
+file, output directory, compiler), one line on stderr and no traceback (docs/cli.md).
 """
 
 from __future__ import annotations

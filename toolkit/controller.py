@@ -25,7 +25,7 @@ Discretisation (docs/controller.md):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -398,6 +398,7 @@ def _csp_dm(mat) -> Cx:
     return _csp(sps.coo_matrix(mat))
 
 
+@lru_cache(maxsize=None)
 def _convolution_function(K: int) -> ca.Function:
     """c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1]: the product integration of p_n against
     a piecewise-linear vartheta on every node at once (one mode; real parts)."""
