@@ -55,6 +55,45 @@ def _idft_matrix(N: int) -> np.ndarray:
     return from_angular_modes(np.eye(N), axis=0)
 
 
+@lru_cache(maxsize=None)
+def _half_spectrum(N: int):
+    """Constants of the real-input DFT: rows of the DFT matrix for n = 0..N/2 (FFT order) and the
+    sparse maps that rebuild all N coefficients of a real signal (c_{-n} = conj c_n)."""
+    F = _dft_matrix(N)
+    H = N // 2 + 1
+    FH = F[:H]
+    keep_re = np.zeros((H, N))
+    keep_im = np.zeros((H, N))
+    for k in range(N):
+        src = k if k < H else N - k  # FFT index of -n is N - k
+        keep_re[src, k] = 1.0
+        keep_im[src, k] = 1.0 if k < H else -1.0
+    import scipy.sparse as sps
+
+    return (
+        ca.DM(np.ascontiguousarray(FH.real.T)),
+        ca.DM(np.ascontiguousarray(FH.imag.T)),
+        _csp(sps.coo_matrix(keep_re)).re,
+        _csp(sps.coo_matrix(keep_im)).re,
+    )
+
+
+def _angular_dft(X: Cx) -> Cx:
+    """X @ F^T (angular Fourier coefficients of every row), by two real-input half-spectrum
+    transforms: half the multiply-adds of a complex-by-complex product."""
+    N = X.re.shape[1]
+    FHr, FHi, keep_re, keep_im = _half_spectrum(N)
+
+    def real_dft(x):
+        return ca.mtimes(ca.mtimes(x, FHr), keep_re), ca.mtimes(ca.mtimes(x, FHi), keep_im)
+
+    ar, ai = real_dft(X.re)
+    if X.im is None:
+        return Cx(ar, ai)
+    br, bi = real_dft(X.im)
+    return Cx(ar - bi, ai + br)
+
+
 def _mass_matrix(K: int) -> np.ndarray:
     """int_0^1 (1 + s) f g ds = f^T M g for piecewise-linear f, g on s_k = k/K (exact)."""
     x, w = np.polynomial.legendre.leggauss(3)
@@ -252,7 +291,7 @@ class FieldLaw:
         K = self.K
         A, B, F = arrays["A"], arrays["B"], arrays["F"]
         g = arrays["G1"].T() @ phi  # 1 x N, physical
-        gamma_term = (g @ _cdm(_dft_matrix(self.N).T)) * Cx(F[:, K].T)
+        gamma_term = _angular_dft(g) * Cx(F[:, K].T)
         rev = _csp_dm(np.fliplr(np.eye(K))) @ theta_hat  # rev[j] = vartheta(tau_{K-1-j})
         At, Bt = A.T(), B.T()  # K x N, row d
         known = _colsum(At[1:, :] * rev[: K - 1, :]) + _colsum(Bt * rev)
@@ -260,7 +299,7 @@ class FieldLaw:
 
     def modal_phi(self, phi: Cx) -> Cx:
         """phi_{l, n} (I x N): sine coefficients of each angular mode."""
-        return _cdm(self.projector) @ (phi @ _cdm(_dft_matrix(self.N).T))
+        return _angular_dft(_cdm(self.projector) @ phi)
 
     def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx) -> Cx:
         """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
