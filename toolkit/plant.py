@@ -1,0 +1,408 @@
+"""The agent network as the plant: central differences (equ-disu) on M rings x N agents, leaders on
+rings 0 and M-1 (equ-bdu), (bnd-U), (equ-bdz), (equ-bdz1).  One code path for u and z.
+
+After the switch at t = 0 every field has its TARGET parameters; the leaders on ring 0 sit at
+f(theta_j), those on ring M-1 at g(theta_j) + U(theta_j, t - D).  The simulator hands every backend
+the delayed leader input on one sub-interval [t_a, t_b] as its two end values (w0, w1) and the
+statement that it is linear in between (a first-order hold; a zero-order hold is the case
+w0 = w1, see `toolkit.delay`).  Three backends integrate the same linear network:
+
+* `ExactBackend`   per angular Fourier mode n the follower chain is an independent, exactly
+                   discretised linear system: with A_n = Chain.mode_matrix(mu_n) and the two
+                   leader columns B = [b e_1, a e_{M-2}],
+                       u_n(t_b) = E u_n(t_a) + G0 w(t_a) + G1 w(t_b),
+                   (E, G0, G1) from one matrix exponential of the augmented matrix
+                       h [[A, B, 0], [0, 0, I/h], [0, 0, 0]]   (first-order-hold discretisation).
+                   Exact for piecewise-linear input; cost per step: N small mat-vecs.
+* `CasadiBackend`  the whole network (every follower of both fields, real and imaginary parts)
+                   as one ODE, operators as sparse DM times MX, integrated by CVODES (the reference).
+* `ScipyBackend`   the same ODE through scipy `solve_ivp(method="BDF")` with its exact sparse
+                   Jacobian: the straightforward baseline of the benchmark.
+
+State convention: every backend holds the POSITIONS of the follower rings (not the error), so
+that "start at the target formation and nothing moves" tests the discretisation itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sps
+
+from .design import Design, FieldParams, FieldSpec
+from .formation import network_formation
+from .network import Chain, angular_eigenvalues, from_angular_modes, theta_grid, to_angular_modes
+
+__all__ = [
+    "BACKENDS",
+    "FieldNetwork",
+    "field_networks",
+    "foh_discretisation",
+    "ExactBackend",
+    "CasadiBackend",
+    "ScipyBackend",
+    "make_backend",
+]
+
+BACKENDS = ("exact", "casadi", "scipy")
+
+
+@dataclass(frozen=True)
+class FieldNetwork:
+    """One field's agent network with its target parameters (equ-disu)."""
+
+    name: str
+    complex_valued: bool
+    params: FieldParams
+    M: int
+    N: int
+
+    @cached_property
+    def chain(self) -> Chain:
+        return Chain(self.params.lam, self.params.beta, self.M)
+
+    @property
+    def m(self) -> int:
+        """Number of follower rings."""
+        return self.M - 2
+
+    @cached_property
+    def theta(self) -> np.ndarray:
+        return theta_grid(self.N)
+
+    @cached_property
+    def leader0(self) -> np.ndarray:
+        """Ring 0: f(theta_j) (not delayed)."""
+        return self._physical(self.params.profile("f", self.theta))
+
+    @cached_property
+    def leader1(self) -> np.ndarray:
+        """Ring M-1 without the command: g(theta_j)."""
+        return self._physical(self.params.profile("g", self.theta))
+
+    @cached_property
+    def formation(self) -> np.ndarray:
+        """The network's exact steady state (Remark 1), M x N."""
+        return self._physical(network_formation(self.params, self.M, self.N))
+
+    def _physical(self, values) -> np.ndarray:
+        values = np.asarray(values)
+        return values if self.complex_valued else np.real(values).astype(float)
+
+    def physical(self, values) -> np.ndarray:
+        """Drop the (round-off) imaginary part for a real field."""
+        return self._physical(values)
+
+    @cached_property
+    def mode_matrices(self) -> np.ndarray:
+        """A_n for every angular mode (numpy FFT order): (N, m, m)."""
+        mu = angular_eigenvalues(self.N)
+        return np.stack([self.chain.mode_matrix(float(x)) for x in mu])
+
+    @cached_property
+    def input_matrix(self) -> np.ndarray:
+        """B (m x 2): column 0 couples ring 0 into ring 1 (b), column 1 ring M-1 into ring M-2 (a)."""
+        B = np.zeros((self.m, 2), dtype=complex)
+        B[0, 0] = self.chain.b
+        B[-1, 1] = self.chain.a
+        return B
+
+    def operator(self) -> tuple[sps.csr_matrix, sps.csr_matrix, sps.csr_matrix]:
+        """(A, B0, B1) of `Chain.operator`: du/dt = A u + B0 u_ring0 + B1 u_ringM-1 (ring-major)."""
+        return self.chain.operator(self.N)
+
+
+def field_networks(design: Design) -> tuple[FieldNetwork, ...]:
+    """The u and z networks of a design, target parameters."""
+    g = design.grid
+    return tuple(_network(fs, g.M, g.N) for fs in design.fields)
+
+
+def _network(fs: FieldSpec, M: int, N: int) -> FieldNetwork:
+    return FieldNetwork(fs.name, fs.complex_valued, fs.target, M, N)
+
+
+def foh_discretisation(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact discretisation of x' = A x + B w over [0, h] for w linear in t (first-order hold).
+
+    x(h) = E x(0) + G0 w(0) + G1 w(h).  From expm(Z), Z = h [[A, B, 0], [0, 0, I/h], [0, 0, 0]]:
+    the augmented state (x, w, w(h) - w(0)) is propagated exactly, E = e^{Ah}, and with the blocks
+    Gam1 = int_0^h e^{A s} ds B, Gam2 = (1/h) int_0^h e^{A(h-s)} s ds B: G0 = Gam1 - Gam2, G1 = Gam2.
+    A zero-order hold is w(0) = w(h): G0 + G1 = Gam1.
+    """
+    n, p = B.shape
+    Z = np.zeros((n + 2 * p, n + 2 * p), dtype=complex)
+    Z[:n, :n] = A * h
+    Z[:n, n : n + p] = B * h
+    Z[n : n + p, n + p :] = np.eye(p)
+    X = _expm(Z)
+    E, gam1, gam2 = X[:n, :n], X[:n, n : n + p], X[:n, n + p :]
+    return E, gam1 - gam2, gam2
+
+
+def _expm(Z: np.ndarray) -> np.ndarray:
+    """expm through real arithmetic (scipy's complex expm is ~25x slower): a real matrix directly,
+    a complex one through its real form [[Re, -Im], [Im, Re]], whose exponential is the real form
+    of expm(Z)."""
+    if not np.any(Z.imag):
+        return sla.expm(Z.real).astype(complex)
+    n = Z.shape[0]
+    R = np.block([[Z.real, -Z.imag], [Z.imag, Z.real]])
+    X = sla.expm(R)
+    return X[:n, :n] + 1j * X[n:, :n]
+
+
+# --------------------------------------------------------------------------- backends
+
+
+class _Backend:
+    """Common interface: positions of the follower rings, advanced over one sub-interval."""
+
+    name = ""
+
+    def __init__(self, networks: tuple[FieldNetwork, ...]):
+        self.networks = {net.name: net for net in networks}
+
+    def set_positions(self, name: str, interior: np.ndarray) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def positions(self, name: str) -> np.ndarray:  # pragma: no cover - abstract
+        """Follower rings 1..M-2 (m x N), physical (complex for u, real for z)."""
+        raise NotImplementedError
+
+    def advance(self, h: float, inputs: dict) -> None:  # pragma: no cover - abstract
+        """Advance by h; inputs[name] = (w0, w1), the command U at ring M-1 at both ends (N each)."""
+        raise NotImplementedError
+
+
+class ExactBackend(_Backend):
+    """Per angular mode exact stepping (per-mode matrix exponential, FOH or ZOH input)."""
+
+    name = "exact"
+
+    def __init__(self, networks):
+        super().__init__(networks)
+        self._modes = {n: np.zeros((net.N, net.m), dtype=complex) for n, net in self.networks.items()}
+        self._cache: dict = {}
+
+    def discretisation(self, name: str, h: float) -> tuple:
+        """(E (N,m,m), c (N,m), g0 (N,m), g1 (N,m)): u_n <- E u_n + c + g0 U_n(t_a) + g1 U_n(t_b).
+
+        c collects the constant leader values f_n (ring 0) and g_n (ring M-1)."""
+        key = (name, round(h, 15))
+        if key not in self._cache:
+            net = self.networks[name]
+            B = net.input_matrix
+            parts = [foh_discretisation(A, B, h) for A in net.mode_matrices]
+            E = np.stack([p[0] for p in parts])
+            G0 = np.stack([p[1] for p in parts])
+            G1 = np.stack([p[2] for p in parts])
+            w = np.stack([to_angular_modes(net.leader0), to_angular_modes(net.leader1)], axis=1)  # (N, 2)
+            c = np.einsum("nip,np->ni", G0 + G1, w)
+            self._cache[key] = (E, c, G0[:, :, 1].copy(), G1[:, :, 1].copy())
+        return self._cache[key]
+
+    def set_positions(self, name, interior):
+        self._modes[name] = to_angular_modes(np.asarray(interior, dtype=complex), axis=1).T.copy()
+
+    def positions(self, name):
+        return self.networks[name].physical(from_angular_modes(self._modes[name].T, axis=1))
+
+    def advance(self, h, inputs):
+        for name, (w0, w1) in inputs.items():
+            E, c, g0, g1 = self.discretisation(name, h)
+            X = self._modes[name]
+            U0 = to_angular_modes(np.asarray(w0, dtype=complex))
+            U1 = to_angular_modes(np.asarray(w1, dtype=complex))
+            X = np.matmul(E, X[:, :, None])[:, :, 0] + c + g0 * U0[:, None] + g1 * U1[:, None]
+            self._modes[name] = X
+
+
+_J = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """One field's linear ODE s' = K s + c + Bin v in complex coordinates, and its maps."""
+
+    K: sps.spmatrix
+    Bin: sps.spmatrix
+    c: np.ndarray
+    complex_state: bool
+    to_state: object
+    from_state: object
+    to_input: object
+
+
+def _agent_layout(net: FieldNetwork) -> _Layout:
+    """Agent coordinates: the network exactly as (equ-disu) writes it (ring-major)."""
+    A, B0, B1 = net.operator()
+    c = B0 @ np.asarray(net.leader0, dtype=complex) + B1 @ np.asarray(net.leader1, dtype=complex)
+    return _Layout(
+        A, B1, c, net.complex_valued,
+        to_state=lambda interior: np.asarray(interior).reshape(-1),
+        from_state=lambda v: net.physical(v.reshape(net.m, net.N)),
+        to_input=lambda w: np.asarray(w),
+    )
+
+
+def _mode_layout(net: FieldNetwork) -> _Layout:
+    """Angular-mode coordinates: the same network after the (exact, unitary) angular DFT; the
+    Jacobian is block diagonal with one tridiagonal chain per mode (mode-major)."""
+    K = sps.block_diag([sps.csr_matrix(A) for A in net.mode_matrices], format="csr")
+    col = sps.csr_matrix(net.input_matrix[:, 1:2])
+    Bin = sps.kron(sps.identity(net.N), col, format="csr")
+    w = np.stack([to_angular_modes(net.leader0), to_angular_modes(net.leader1)], axis=1)
+    c = (net.input_matrix[None, :, :] @ w[:, :, None])[:, :, 0].reshape(-1)
+    return _Layout(
+        K, Bin, c, True,
+        to_state=lambda interior: to_angular_modes(np.asarray(interior, dtype=complex), axis=1).T.reshape(-1),
+        from_state=lambda v: net.physical(from_angular_modes(v.reshape(net.N, net.m).T, axis=1)),
+        to_input=lambda w: to_angular_modes(np.asarray(w, dtype=complex)),
+    )
+
+
+_LAYOUTS = {"agents": _agent_layout, "modes": _mode_layout}
+
+
+def _real_operator(mat: sps.spmatrix, complex_state: bool) -> sps.csr_matrix:
+    """A complex operator on the real vector [Re s_0, Im s_0, Re s_1, ...] (or on a real state)."""
+    mat = sps.csr_matrix(mat)
+    if not complex_state:
+        return sps.csr_matrix(mat.real)
+    return (sps.kron(sps.csr_matrix(mat.real), np.eye(2)) + sps.kron(sps.csr_matrix(mat.imag), _J)).tocsr()
+
+
+def _to_real(v, complex_state: bool) -> np.ndarray:
+    v = np.asarray(v)
+    if not complex_state:
+        return np.real(v).astype(float)
+    out = np.empty(2 * v.size)
+    out[0::2], out[1::2] = v.real, v.imag
+    return out
+
+
+def _from_real(v: np.ndarray, complex_state: bool) -> np.ndarray:
+    return v[0::2] + 1j * v[1::2] if complex_state else v
+
+
+class _WholeNetwork(_Backend):
+    """The whole network (both fields stacked) as one real linear ODE x' = A x + c + B w(t).
+
+    coordinates: "agents" (every follower as in (equ-disu)) or "modes" (after the angular DFT)."""
+
+    def __init__(self, networks, coordinates: str = "agents"):
+        super().__init__(networks)
+        if coordinates not in _LAYOUTS:
+            raise ValueError(f"coordinates must be one of {tuple(_LAYOUTS)}, got {coordinates!r}")
+        self.coordinates = coordinates
+        self.layouts = {name: _LAYOUTS[coordinates](net) for name, net in self.networks.items()}
+        As, Bs, cs, self._slices, self._wslices = [], [], [], {}, {}
+        off = woff = 0
+        for name, lay in self.layouts.items():
+            Ar, Br = _real_operator(lay.K, lay.complex_state), _real_operator(lay.Bin, lay.complex_state)
+            As.append(Ar)
+            Bs.append(Br)
+            cs.append(_to_real(lay.c, lay.complex_state))
+            self._slices[name] = slice(off, off + Ar.shape[0])
+            self._wslices[name] = slice(woff, woff + Br.shape[1])
+            off += Ar.shape[0]
+            woff += Br.shape[1]
+        self.A = sps.block_diag(As, format="csr")
+        self.B = sps.block_diag(Bs, format="csr")
+        self.c = np.concatenate(cs)
+        self.x = np.zeros(self.A.shape[0])
+
+    def _inputs(self, inputs: dict) -> tuple[np.ndarray, np.ndarray]:
+        w0, w1 = np.zeros(self.B.shape[1]), np.zeros(self.B.shape[1])
+        for name, (a, b) in inputs.items():
+            lay = self.layouts[name]
+            w0[self._wslices[name]] = _to_real(lay.to_input(a), lay.complex_state)
+            w1[self._wslices[name]] = _to_real(lay.to_input(b), lay.complex_state)
+        return w0, w1
+
+    def set_positions(self, name, interior):
+        lay = self.layouts[name]
+        self.x[self._slices[name]] = _to_real(lay.to_state(interior), lay.complex_state)
+
+    def positions(self, name):
+        lay = self.layouts[name]
+        return lay.from_state(_from_real(self.x[self._slices[name]], lay.complex_state))
+
+
+class CasadiBackend(_WholeNetwork):
+    """CVODES on the whole network (the reference): one integrator over a unit interval in scaled
+    time r = (t - t_a)/h, parameters (h, w0, w1): dx/dr = h (A x + c + B (w0 + (w1 - w0) r)).
+    A and B are sparse DM times MX (sparse Jacobian); default coordinates "modes" (block-tridiagonal
+    Jacobian: CVODES' sparse factorisations of the agent-coordinate Jacobian cost ~100x more)."""
+
+    name = "casadi"
+
+    def __init__(self, networks, coordinates: str = "modes", rtol: float = 1e-10, atol: float = 1e-12,
+                 linear_solver: str = "qr"):
+        super().__init__(networks, coordinates)
+        n, p = self.A.shape[0], self.B.shape[1]
+        x = ca.MX.sym("x", n)
+        par = ca.MX.sym("p", 1 + 2 * p)
+        r = ca.MX.sym("r")
+        h, w0, w1 = par[0], par[1 : 1 + p], par[1 + p :]
+        A, B = _sparse_dm(self.A), _sparse_dm(self.B)
+        ode = h * (ca.mtimes(A, x) + ca.DM(self.c) + ca.mtimes(B, w0 + (w1 - w0) * r))
+        opts = {"abstol": atol, "reltol": rtol, "linear_solver": linear_solver, "max_num_steps": 1_000_000}
+        self.integrator = ca.integrator("network", "cvodes", {"x": x, "p": par, "t": r, "ode": ode}, 0.0, 1.0, opts)
+        self.steps = 0
+
+    def advance(self, h, inputs):
+        w0, w1 = self._inputs(inputs)
+        res = self.integrator(x0=self.x, p=np.concatenate([[h], w0, w1]))
+        self.x = np.asarray(res["xf"]).ravel()
+        self.steps += int(self.integrator.stats().get("nsteps", 0))
+
+
+class ScipyBackend(_WholeNetwork):
+    """scipy solve_ivp(BDF) on the whole network in agent coordinates with the exact sparse
+    Jacobian: the straightforward baseline of the benchmark."""
+
+    name = "scipy"
+
+    def __init__(self, networks, coordinates: str = "agents", rtol: float = 1e-10, atol: float = 1e-12):
+        super().__init__(networks, coordinates)
+        self.rtol, self.atol = rtol, atol
+        self.steps = 0
+
+    def advance(self, h, inputs):
+        from scipy.integrate import solve_ivp
+
+        w0, w1 = self._inputs(inputs)
+        A = self.A
+        base = self.c + self.B @ w0
+        slope = self.B @ ((w1 - w0) / h)
+
+        def rhs(t, x):
+            return A @ x + base + slope * t
+
+        sol = solve_ivp(rhs, (0.0, h), self.x, method="BDF", jac=A, rtol=self.rtol, atol=self.atol)
+        if not sol.success:
+            raise FloatingPointError(f"solve_ivp(BDF) failed: {sol.message}")
+        self.x = sol.y[:, -1].copy()
+        self.steps += int(sol.t.size - 1)
+
+
+def _sparse_dm(mat: sps.spmatrix) -> ca.DM:
+    coo = sps.coo_matrix(mat)
+    return ca.DM.triplet(coo.row.tolist(), coo.col.tolist(), ca.DM(coo.data.astype(float)), *coo.shape)
+
+
+def make_backend(name: str, networks, **kwargs) -> _Backend:
+    """A backend by name ("exact", "casadi", "scipy")."""
+    if name == "exact":
+        return ExactBackend(networks)
+    if name == "casadi":
+        return CasadiBackend(networks, **kwargs)
+    if name == "scipy":
+        return ScipyBackend(networks, **kwargs)
+    raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
