@@ -271,3 +271,32 @@ def test_paper_design_outputs_are_finite():
     pos, vt = _consistent_data(ctrl, "u")
     out = ctrl.evaluate_field("u", pos, vt, d.delay.upper)
     assert np.all(np.isfinite(out["Phi"])) and np.max(np.abs(out["Phi"])) > 1e10  # kernels ~ exp(80)
+
+
+@pytest.mark.parametrize("name", ["lam10-delay2", "complex-spiral"])
+def test_tau_is_the_parseval_sum(name):
+    """tau = -4 pi sum over all N modes of int (1+s) Re(conj h_n P1_n), with the integral done
+    independently (composite Gauss-Legendre on the piecewise-linear h, P1); for the real field the
+    controller computes only n = 0..N/2 and counts the partners through their multiplicity."""
+    d = _design(name)
+    ctrl = Controller(d, "network")
+    K = ctrl.K
+    x, w = np.polynomial.legendre.leggauss(4)
+    for field in ("u", "z"):
+        pos, vt = _consistent_data(ctrl, field, seed=11)
+        out = ctrl.evaluate_field(field, pos, vt, 0.5 * (d.delay.lower + d.delay.upper))
+        h, p1 = out["h"], out["P1"]
+        total = 0.0
+        for k in range(K):
+            t = (x + 1) / 2  # position inside cell k
+            s = (k + t) / K
+            hk = np.outer(1 - t, h[k]) + np.outer(t, h[k + 1])
+            pk = np.outer(1 - t, p1[k]) + np.outer(t, p1[k + 1])
+            total += np.sum((w / 2 / K * (1 + s))[:, None] * np.real(np.conj(hk) * pk))
+        assert out["tau"] == pytest.approx(-4 * np.pi * total, rel=1e-10, abs=1e-14)
+        if field == "z":  # the full spectrum handed back is conjugate-symmetric
+            from toolkit.network import angular_modes
+
+            n = angular_modes(d.grid.N)
+            mirror = [int(np.flatnonzero(n == -m)[0]) if -m in n else j for j, m in enumerate(n)]
+            assert np.allclose(h[:, mirror], np.conj(h), atol=1e-12 * np.max(np.abs(h)))

@@ -78,20 +78,27 @@ def _half_spectrum(N: int):
     )
 
 
-def _angular_dft(X: Cx) -> Cx:
-    """X @ F^T (angular Fourier coefficients of every row), by two real-input half-spectrum
-    transforms: half the multiply-adds of a complex-by-complex product."""
+def _angular_dft(X: Cx, used: np.ndarray) -> Cx:
+    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row, by
+    real-input half-spectrum products (half the multiply-adds of a complex-by-complex product)."""
     N = X.re.shape[1]
     FHr, FHi, keep_re, keep_im = _half_spectrum(N)
+    half = len(used) == N // 2 + 1 and np.array_equal(used, np.arange(N // 2 + 1))
+    if X.im is None and half:
+        return Cx(ca.mtimes(X.re, FHr), ca.mtimes(X.re, FHi))
 
     def real_dft(x):
         return ca.mtimes(ca.mtimes(x, FHr), keep_re), ca.mtimes(ca.mtimes(x, FHi), keep_im)
 
     ar, ai = real_dft(X.re)
-    if X.im is None:
-        return Cx(ar, ai)
-    br, bi = real_dft(X.im)
-    return Cx(ar - bi, ai + br)
+    out = Cx(ar, ai)
+    if X.im is not None:
+        br, bi = real_dft(X.im)
+        out = Cx(ar - bi, ai + br)
+    if len(used) == N:
+        return out
+    cols = used.tolist()
+    return Cx(out.re[:, cols], out.im[:, cols])
 
 
 def _mass_matrix(K: int) -> np.ndarray:
@@ -161,7 +168,7 @@ class FieldLaw:
     @cached_property
     def mu(self) -> np.ndarray:
         """Angular eigenvalue of each mode, numpy FFT order."""
-        return np.asarray(self.kernels.mu(angular_modes(self.N)), dtype=float)
+        return np.asarray(self.kernels.mu(angular_modes(self.N)[self.used_modes]), dtype=float)
 
     @cached_property
     def weights(self) -> np.ndarray:
@@ -186,10 +193,41 @@ class FieldLaw:
     def singular_tails(self) -> tuple[np.ndarray, np.ndarray]:
         """(T1_n, T2_n) of the continuum series beyond the last term (zero on the network)."""
         if self.family == "network":
-            z = np.zeros(self.N, dtype=complex)
+            z = np.zeros(self.Nm, dtype=complex)
             return z, z
         t = [self.kernels.singular_tail("p", mu, self.terms) for mu in self.mu]
         return np.array([a for a, _ in t]), np.array([b for _, b in t])
+
+    @property
+    def real_field(self) -> bool:
+        return not self.spec.complex_valued
+
+    @cached_property
+    def used_modes(self) -> np.ndarray:
+        """FFT indices of the angular modes computed: all N for u; n = 0..N/2 for the real z, whose
+        other modes are the complex conjugates (c_{-n} = conj c_n)."""
+        return np.arange(self.N // 2 + 1) if self.real_field else np.arange(self.N)
+
+    @property
+    def Nm(self) -> int:
+        return len(self.used_modes)
+
+    @cached_property
+    def multiplicity(self) -> np.ndarray:
+        """How often each computed mode counts in a sum over all N modes (2 for +-n of a real field)."""
+        w = np.ones(self.Nm)
+        if self.real_field:
+            w[1:] = 2.0
+            if self.N % 2 == 0:
+                w[-1] = 1.0  # the Nyquist mode is its own partner
+        return w
+
+    def full_spectrum(self, X: Cx) -> Cx:
+        """All N angular coefficients from the computed ones (identity for u)."""
+        if not self.real_field:
+            return X
+        _, _, keep_re, keep_im = _half_spectrum(self.N)
+        return Cx(ca.mtimes(X.re, keep_re), None if X.im is None else ca.mtimes(X.im, keep_im))
 
     @cached_property
     def mode_mask(self) -> np.ndarray:
@@ -291,7 +329,7 @@ class FieldLaw:
         K = self.K
         A, B, F = arrays["A"], arrays["B"], arrays["F"]
         g = arrays["G1"].T() @ phi  # 1 x N, physical
-        gamma_term = _angular_dft(g) * Cx(F[:, K].T)
+        gamma_term = _angular_dft(g, self.used_modes) * Cx(F[:, K].T)
         rev = _csp_dm(np.fliplr(np.eye(K))) @ theta_hat  # rev[j] = vartheta(tau_{K-1-j})
         At, Bt = A.T(), B.T()  # K x N, row d
         known = _colsum(At[1:, :] * rev[: K - 1, :]) + _colsum(Bt * rev)
@@ -299,14 +337,14 @@ class FieldLaw:
 
     def modal_phi(self, phi: Cx) -> Cx:
         """phi_{l, n} (I x N): sine coefficients of each angular mode."""
-        return _angular_dft(_cdm(self.projector) @ phi)
+        return _angular_dft(_cdm(self.projector) @ phi, self.used_modes)
 
     def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx) -> Cx:
         """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
         A, B, E, F = arrays["A"].T(), arrays["B"].T(), arrays["E"], arrays["F"]
-        conv = _convolve(self.K, self.N, A, B, theta_full)
+        conv = _convolve(self.K, self.Nm, A, B, theta_full)
         gain = _cdm(self.series.gain)
-        pred = (E.T() @ (phi_ln * (gain @ Cx(ca.DM.ones(1, self.N))))) * Cx(F.T)
+        pred = (E.T() @ (phi_ln * (gain @ Cx(ca.DM.ones(1, self.Nm))))) * Cx(F.T)
         return theta_full - conv * dhat - pred
 
     def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None) -> Cx:
@@ -315,7 +353,7 @@ class FieldLaw:
         ser = self.series
         E, F = arrays["E"], arrays["F"]
         gain = _cdm(ser.gain)
-        ones = Cx(ca.DM.ones(1, self.N))
+        ones = Cx(ca.DM.ones(1, self.Nm))
         if phidot_ln is None:
             sig = _cdm(ser.sigma) @ ones - Cx(ca.DM.ones(len(ser.sigma), 1)) @ Cx(ca.DM(self.mu).T)
             drive = sig * phi_ln + (_cdm(ser.input_gain) @ ones) * (Cx(ca.DM.ones(len(ser.sigma), 1)) @ theta0)
@@ -324,12 +362,13 @@ class FieldLaw:
         return (E.T() @ (drive * (gain @ ones))) * Cx(F.T)
 
     def tau(self, h: Cx, p1: Cx):
-        """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval)."""
+        """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval; a real field's
+        modes +-n are counted through their multiplicity)."""
         Mm = ca.sparsify(ca.DM(_mass_matrix(self.K)))
-        re = ca.sum2(ca.sum1(h.re * ca.mtimes(Mm, p1.re)))
+        per_mode = ca.sum1(h.re * ca.mtimes(Mm, p1.re))
         if h.im is not None and p1.im is not None:
-            re += ca.sum2(ca.sum1(h.im * ca.mtimes(Mm, p1.im)))
-        return -4.0 * np.pi * re
+            per_mode += ca.sum1(h.im * ca.mtimes(Mm, p1.im))
+        return -4.0 * np.pi * ca.mtimes(per_mode, ca.DM(self.multiplicity))
 
     def network_rate(self, u: Cx) -> Cx:
         """d_t phi on the interior rings from the network's central differences (equ-disu)."""
@@ -514,11 +553,16 @@ class Controller:
 
     def _field_outputs(self, name: str, u: Cx, th: Cx, dhat, update: bool) -> dict:
         law = self.laws[name]
+        N = self.design.grid.N
         arrays = law.kernel_arrays(dhat)
         phi = law.phi(u)
+        if law.Nm < N:  # a real field reads modes n = 0..N/2 of its actuator state
+            cols = law.used_modes.tolist()
+            th = Cx(th.re[:, cols], th.im[:, cols])
         Phi = law.control_law(arrays, dhat, phi, th)
-        U = (Phi @ _cdm(_idft_matrix(self.design.grid.N).T)) * (1.0 / complex(law.weights[-1]))
-        out = {"Phi": Phi, "U": U}
+        Phi_all = law.full_spectrum(Phi)
+        U = (Phi_all @ _cdm(_idft_matrix(N).T)) * (1.0 / complex(law.weights[-1]))
+        out = {"Phi": Phi_all, "U": U}
         if update:
             full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
             phi_ln = law.modal_phi(phi)
@@ -594,15 +638,16 @@ class Controller:
         pr, pi = ca.MX.sym("pos_re", M, N), ca.MX.sym("pos_im", M, N)
         tr, ti = ca.MX.sym("vt_re", K, N), ca.MX.sym("vt_im", K, N)
         dhat = ca.MX.sym("dhat")
-        u = Cx(pr, pi)
+        u = Cx(pr, None if law.real_field else pi)  # a real field ignores pos_im
         out = self._field_outputs(name, u, Cx(tr, ti), dhat, True)
         arrays = law.kernel_arrays(dhat)
         rate_ln = law.modal_phi(law.network_rate(u))
         p1b = law.p1(arrays, law.modal_phi(law.phi(u)), None, phidot_ln=rate_ln)
+        full = law.full_spectrum
         fn = ca.Function(
             f"field_{name}",
             [pr, pi, tr, ti, dhat],
-            [*out["Phi"].parts(), *out["h"].parts(), *out["P1"].parts(), *p1b.parts(), out["tau"]],
+            [*out["Phi"].parts(), *full(out["h"]).parts(), *full(out["P1"]).parts(), *full(p1b).parts(), out["tau"]],
             ["pos_re", "pos_im", "vt_re", "vt_im", "dhat"],
             ["Phi_re", "Phi_im", "h_re", "h_im", "P1_re", "P1_im", "P1B_re", "P1B_im", "tau"],
         )
