@@ -119,7 +119,7 @@ class NaiveDense:
         self.sigma = part(ser.sigma)
         self.gain = part(ser.gain)
         self.coef = part(ser.input_gain * ser.gain)
-        self.mu = law.mu
+        self.mu = np.asarray(law.kernels.mu(angular_modes(law.N)), dtype=float)  # all N modes
         h = 1.0 / (self.M - 1)
         s = np.arange(1, self.M - 1) * h
         self.sines = np.sin(np.outer(ser.wavenumber, s))  # I x m
@@ -206,6 +206,8 @@ def exact_weights(law, dhat: float) -> np.ndarray:
     for k in range(K):
         W[:, k] = B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)
     W[:, K] = A[:, 0]
+    if law.Nm < law.N:  # a real field computes modes 0..N/2; the weights depend on mu_n = mu_{-n}
+        W = W[[k if k < law.Nm else law.N - k for k in range(law.N)]]
     return W
 
 
