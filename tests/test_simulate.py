@@ -137,12 +137,14 @@ def test_bad_options_name_the_field():
 # ------------------------------------------------------------------------------------ known delay
 
 
-def test_steady_state_is_conserved_in_closed_loop():
-    """Start at the target formation with zero actuator state and Dh = D: nothing moves."""
+@pytest.mark.parametrize("backend", ["exact", "casadi"])
+def test_steady_state_is_conserved_in_closed_loop(backend):
+    """Start at the target formation with zero actuator state and Dh = D: nothing moves (the exact
+    backend keeps the formation by construction; CVODES integrates the positions)."""
     d = small(t_end=0.5)
     d = d.replace(u=type(d.u)(d.u.name, True, d.u.target, d.u.target),
                   z=type(d.z)(d.z.name, False, d.z.target, d.z.target))
-    r = simulate(d, _fast(dhat=d.delay.true))
+    r = simulate(d, _fast(dhat=d.delay.true, backend=backend))
     assert not r.diverged
     assert np.max(r.error_max) <= 1e-12
     assert np.max(np.abs(r.U["u"])) <= 1e-12 and np.max(np.abs(r.U["z"])) <= 1e-12

@@ -33,11 +33,13 @@ def _fail(message: str, code: int = 2) -> None:
 @click.option("--t-end", type=float, default=None, help="Simulated time [s] (default: the design's).")
 @click.option("--sample-time", type=float, default=None, help="Controller sample time Ts [s] (default: the design's).")
 @click.option("--output-interval", type=float, default=None, help="Time between stored position frames [s].")
+@click.option("--divergence-factor", type=float, default=1e6, show_default=True,
+              help="Stop when max |u - ubar| exceeds this times (max |u(0) - ubar| + 1).")
 @click.option("--no-compare", is_flag=True, help="Skip the companion run with Dh fixed at its initial value.")
 @click.option("--no-figures", is_flag=True, help="Write the data only.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def simulate(design, out_dir, backend, kernels, hold, estimate, no_adapt, dhat, t_end, sample_time,
-             output_interval, no_compare, no_figures, quiet):
+             output_interval, divergence_factor, no_compare, no_figures, quiet):
     """Simulate DESIGN's agent network under the delay-adaptive controller and write the trajectory
     (netCDF), summary.json and the figures of Section 6 into DIR."""
     from .outputs import write_run
@@ -45,7 +47,7 @@ def simulate(design, out_dir, backend, kernels, hold, estimate, no_adapt, dhat, 
 
     options = SimulationOptions(
         backend=backend, kernels=kernels, hold=hold, adapt=not no_adapt, dhat=dhat, estimate=estimate,
-        t_end=t_end, sample_time=sample_time, output_interval=output_interval,
+        t_end=t_end, sample_time=sample_time, output_interval=output_interval, divergence_factor=divergence_factor,
     )
     try:
         d = load_design(design)

@@ -72,6 +72,8 @@ class DelayLine:
 
     def value(self, name: str, t) -> np.ndarray:
         """The held signal S(t) (shape t.shape + (n,))."""
+        if np.isscalar(t):
+            return self._value_at(name, float(t))
         k, a = self._locate(t)
         data = self._data[name]
         if self.hold == "zoh":
@@ -83,6 +85,26 @@ class DelayLine:
         k1 = np.clip(k + 1, -1, None) + 1
         a = np.where(k < -1, 0.0, a)[..., None]
         return (1.0 - a) * data[k0] + a * data[np.minimum(k1, data.shape[0] - 1)]
+
+    def _value_at(self, name: str, t: float) -> np.ndarray:
+        """`value` at one time (the loop's hot path; the same arithmetic as the array version)."""
+        x = t / self.Ts
+        r = round(x)
+        if abs(x - r) < _SNAP * max(1.0, abs(x)):
+            k, a = int(r), 0.0
+        else:
+            k = int(np.floor(x))
+            a = x - k
+        data = self._data[name]
+        if k < -1:
+            return data[0]
+        if self.hold == "zoh":
+            self._check(k)
+            return data[max(k, -1) + 1]
+        self._check(k + 1 if a > 0 else k)
+        if a == 0.0:
+            return data[k + 1]
+        return (1.0 - a) * data[k + 1] + a * data[k + 2]
 
     def _check(self, k_max: int) -> None:
         if k_max >= self.count:

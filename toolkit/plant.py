@@ -8,9 +8,9 @@ statement that it is linear in between (a first-order hold; a zero-order hold is
 w0 = w1, see `toolkit.delay`).  Three backends integrate the same linear network:
 
 * `ExactBackend`   per angular Fourier mode n the follower chain is an independent, exactly
-                   discretised linear system: with A_n = Chain.mode_matrix(mu_n) and the two
-                   leader columns B = [b e_1, a e_{M-2}],
-                       u_n(t_b) = E u_n(t_a) + G0 w(t_a) + G1 w(t_b),
+                   discretised linear system: with A_n = Chain.mode_matrix(mu_n) and the leader
+                   column B = a e_{M-2}, the error e = u - ubar (ubar the network steady state),
+                       e_n(t_b) = E e_n(t_a) + G0 U_n(t_a) + G1 U_n(t_b),
                    (E, G0, G1) from one matrix exponential of the augmented matrix
                        h [[A, B, 0], [0, 0, I/h], [0, 0, 0]]   (first-order-hold discretisation).
                    Exact for piecewise-linear input; cost per step: N small mat-vecs.
@@ -19,8 +19,10 @@ w0 = w1, see `toolkit.delay`).  Three backends integrate the same linear network
 * `ScipyBackend`   the same ODE through scipy `solve_ivp(method="BDF")` with its exact sparse
                    Jacobian: the straightforward baseline of the benchmark.
 
-State convention: every backend holds the POSITIONS of the follower rings (not the error), so
-that "start at the target formation and nothing moves" tests the discretisation itself.
+State convention: the whole-network backends integrate the POSITIONS with the leader values as
+inputs, as (equ-disu) writes the network, so "start at the target formation and nothing moves" tests
+them non-trivially; the exact backend steps the error about the formation (the formation is then
+kept exactly, and the backends' agreement also checks the formation against the network).
 """
 
 from __future__ import annotations
@@ -180,7 +182,11 @@ class _Backend:
 
 
 class ExactBackend(_Backend):
-    """Per angular mode exact stepping (per-mode matrix exponential, FOH or ZOH input)."""
+    """Per angular mode exact stepping (per-mode matrix exponential, FOH or ZOH input).
+
+    The state is the error e_n = u_n - ubar_n about the target formation (its exact network
+    steady state): de_n/dt = A_n e_n + a U_n e_{M-2}, the leader at ring 0 being at f exactly.
+    Positions are ubar + e, so the formation itself is kept to the last bit."""
 
     name = "exact"
 
@@ -190,36 +196,33 @@ class ExactBackend(_Backend):
         self._cache: dict = {}
 
     def discretisation(self, name: str, h: float) -> tuple:
-        """(E (N,m,m), c (N,m), g0 (N,m), g1 (N,m)): u_n <- E u_n + c + g0 U_n(t_a) + g1 U_n(t_b).
-
-        c collects the constant leader values f_n (ring 0) and g_n (ring M-1)."""
+        """(E (N,m,m), g0 (N,m), g1 (N,m)): e_n <- E e_n + g0 U_n(t_a) + g1 U_n(t_b)."""
         key = (name, round(h, 15))
         if key not in self._cache:
             net = self.networks[name]
-            B = net.input_matrix
+            B = net.input_matrix[:, 1:2]
             parts = [foh_discretisation(A, B, h) for A in net.mode_matrices]
             E = np.stack([p[0] for p in parts])
-            G0 = np.stack([p[1] for p in parts])
-            G1 = np.stack([p[2] for p in parts])
-            w = np.stack([to_angular_modes(net.leader0), to_angular_modes(net.leader1)], axis=1)  # (N, 2)
-            c = np.einsum("nip,np->ni", G0 + G1, w)
-            self._cache[key] = (E, c, G0[:, :, 1].copy(), G1[:, :, 1].copy())
+            g0 = np.stack([p[1][:, 0] for p in parts])
+            g1 = np.stack([p[2][:, 0] for p in parts])
+            self._cache[key] = (E, g0, g1)
         return self._cache[key]
 
     def set_positions(self, name, interior):
-        self._modes[name] = to_angular_modes(np.asarray(interior, dtype=complex), axis=1).T.copy()
+        e = np.asarray(interior, dtype=complex) - self.networks[name].formation[1:-1]
+        self._modes[name] = to_angular_modes(e, axis=1).T.copy()
 
     def positions(self, name):
-        return self.networks[name].physical(from_angular_modes(self._modes[name].T, axis=1))
+        net = self.networks[name]
+        return net.formation[1:-1] + net.physical(from_angular_modes(self._modes[name].T, axis=1))
 
     def advance(self, h, inputs):
         for name, (w0, w1) in inputs.items():
-            E, c, g0, g1 = self.discretisation(name, h)
+            E, g0, g1 = self.discretisation(name, h)
             X = self._modes[name]
             U0 = to_angular_modes(np.asarray(w0, dtype=complex))
             U1 = to_angular_modes(np.asarray(w1, dtype=complex))
-            X = np.matmul(E, X[:, :, None])[:, :, 0] + c + g0 * U0[:, None] + g1 * U1[:, None]
-            self._modes[name] = X
+            self._modes[name] = np.matmul(E, X[:, :, None])[:, :, 0] + g0 * U0[:, None] + g1 * U1[:, None]
 
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])

@@ -429,7 +429,7 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         diag_ctrl = Controller(d.replace(grid=dataclasses.replace(g, actuator_nodes=Kd + 1)), options.kernels)
     M0, M1 = mass_matrices(Kd)
 
-    line = DelayLine({f"{k}_{f}": N for k in ("U", "Phi") for f in _FIELDS}, Ts, n_steps + 1, options.hold)
+    line = DelayLine({f"{k}_{f}": N for k in ("U", "Phi") for f in _FIELDS}, Ts, n_steps + 2, options.hold)
     adaptive = options.adaptive
     dhat = np.full(2, options.dhat if options.dhat is not None else dl.initial_estimate)
     rho = d.adaptation.rho
@@ -489,14 +489,13 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         if emax > bound:
             diverged, diverged_at = True, t
             message = f"tracking error {emax:.3g} exceeds the divergence bound {bound:.3g} at t = {t:.6g} s"
-            break
-        if k == n_steps:
-            break
         vt = {f: line.actuator_state(f"Phi_{f}", t, D, K) for f in _FIELDS}
         try:
             out = step(pos["u"], pos["z"], vt["u"], vt["z"], dhat, Ts)
         except NumericalOverflow as exc:
-            diverged, diverged_at, message = True, t, f"controller overflow at t = {t:.6g} s: {exc}"
+            if not diverged:
+                diverged, diverged_at, message = True, t, f"controller overflow at t = {t:.6g} s: {exc}"
+            count = max(k, 1)  # this sample has no command: keep the record to the previous one
             break
         U["u"][k], U["z"][k] = out["U_u"], out["U_z"]
         rec["tau"][k] = out["tau"]
@@ -508,6 +507,8 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         if adaptive:
             drive = np.full(2, out["tau"].sum()) if shared else out["tau"]
             rec["dhat_dot"][k] = [rho * float(projection(dhat[i], drive[i], dl.lower, dl.upper)) for i in range(2)]
+        if k == n_steps or diverged:
+            break  # the last command is issued (and recorded), not applied
         try:
             _advance(plant, line, t, t + Ts, D)
         except (FloatingPointError, ArithmeticError) as exc:
