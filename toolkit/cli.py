@@ -93,8 +93,10 @@ def check(design, as_json):
 
 from .cli_codegen import codegen  # noqa: E402  (subcommands live beside their modules)
 from .cli_gains import gains  # noqa: E402
+from .cli_simulate import simulate  # noqa: E402
 
 main.add_command(gains)
+main.add_command(simulate)
 main.add_command(codegen)
 
 if __name__ == "__main__":  # pragma: no cover
