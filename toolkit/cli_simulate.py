@@ -1,4 +1,4 @@
-"""`formation simulate DESIGN --out DIR`: the closed loop of Section 6 (docs/cli-simulate.md).
+"""`formation simulate DESIGN --out DIR`: the closed loop of Section 6 (docs/cli.md).
 
 Registered in cli.py with `main.add_command(simulate)`.  Exit codes: 0 the run completed, 2 bad
 input (design file or option, one line naming it, nothing written), 3 the run diverged (outputs

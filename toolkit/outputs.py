@@ -2,7 +2,7 @@
 
 Everything is written into a temporary folder beside the output folder's files and moved into
 place only when all of it exists, so an interrupted or failed run leaves no half-written output
-(docs/cli-simulate.md lists the files and the summary keys).
+(docs/cli.md lists the files and the summary keys).
 """
 
 from __future__ import annotations

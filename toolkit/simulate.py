@@ -267,7 +267,7 @@ class SimulationResult:
         return np.sqrt(self.error_l2["u"] ** 2 + self.error_l2["z"] ** 2)
 
     def summary(self) -> dict:
-        """The keys of docs/cli-simulate.md (plain JSON types)."""
+        """The keys of docs/cli.md (plain JSON types)."""
         e = self.error_total
         dh = self.dhat
         return {
