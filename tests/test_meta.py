@@ -14,7 +14,10 @@ import toolkit
 PKG = Path(toolkit.__file__).parent
 
 # upstream -> downstream order of the mathematics core (STYLE.md)
-ORDER = ["entire", "network", "design", "formation", "cx", "series", "kernels", "transform", "controller"]
+ORDER = [
+    "entire", "network", "design", "formation", "cx", "series", "kernels", "transform", "operators",
+    "fieldlaw", "controller",
+]
 
 
 def _modules():

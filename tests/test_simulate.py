@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from toolkit.controller import _mass_matrix, projection
+from toolkit.controller import projection
+from toolkit.operators import mass_matrix as _mass_matrix
 from toolkit.delay import DelayError, DelayLine
 from toolkit.design import DesignError, GridSpec, load_design, parse_design
 from toolkit.simulate import SimulationError, SimulationOptions, mass_matrices, prepare_design, simulate

@@ -1,0 +1,300 @@
+"""One field's control law, transformation, P1 and update-law integrand on the agent network
+(equ-controller), (equ-transformation2), SPEC section 6, (equ-tau): one implementation for u and
+z (docs/controller.md).  `controller.Controller` assembles the two fields into CasADi Functions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .cx import Cx
+from .design import FieldSpec
+from .formation import network_formation
+from .kernels import Kernels, KernelSeries, NetworkKernels
+from .network import Chain, angular_modes
+from .operators import (
+    add_to_first_column,
+    angular_dft,
+    colsum,
+    const,
+    convolve,
+    dense_as_sparse,
+    half_spectrum,
+    mass_matrix,
+    powers,
+    psi_matrix,
+    psi_numpy,
+    sparse_const,
+)
+
+__all__ = ["FieldLaw", "KERNEL_FAMILIES"]
+
+KERNEL_FAMILIES = ("network", "continuum")
+
+
+@dataclass(frozen=True)
+class FieldLaw:
+    """Kernels, control law, transformation and P1 of one field on the agent network."""
+
+    spec: FieldSpec
+    M: int
+    N: int
+    K: int  # actuator-grid intervals
+    family: str
+    lower: float
+    tol: float
+
+    # ------------------------------------------------------------------ static data
+    @cached_property
+    def chain(self) -> Chain:
+        return Chain(self.spec.target.lam, self.spec.target.beta, self.M)
+
+    @cached_property
+    def kernels(self):
+        c = self.spec.lam_prime
+        if self.family == "network":
+            return NetworkKernels(c, self.M, self.N, tol=self.tol, beta=self.spec.target.beta)
+        if self.family == "continuum":
+            return Kernels(c, tol=self.tol)
+        raise ValueError(f"kernels must be one of {KERNEL_FAMILIES}, got {self.family!r}")
+
+    @cached_property
+    def terms(self) -> int:
+        """Series terms: all M-2 network modes; for the continuum at least M-2 and enough for tol
+        in every actuator cell at Dh >= D_lo (the last cell's tail is summed in closed form)."""
+        m = self.M - 2
+        if self.family == "network":
+            return m
+        c = self.spec.lam_prime
+        delta = 1.0 / self.K
+        need = (np.log(1.0 / self.tol) + np.log(max(1.0, abs(c))) + 5.0) / (self.lower * delta * np.pi**2)
+        need += max(0.0, np.real(c)) / np.pi**2
+        return max(m, int(np.ceil(np.sqrt(need))))
+
+    @cached_property
+    def series(self) -> KernelSeries:
+        return self.kernels.series(self.terms)
+
+    @cached_property
+    def mu(self) -> np.ndarray:
+        """Angular eigenvalue of each mode, numpy FFT order."""
+        return np.asarray(self.kernels.mu(angular_modes(self.N)[self.used_modes]), dtype=float)
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """phi_i = weights_i (u_i - ubar_i): r^i on the network, exp(beta s/2) for continuum kernels."""
+        if self.family == "network":
+            return self.chain.weights
+        return np.exp(self.spec.target.beta * np.linspace(0, 1, self.M) / 2)
+
+    @cached_property
+    def formation(self) -> np.ndarray:
+        """The desired formation: exact steady state of the network (M x N)."""
+        return network_formation(self.spec.target, self.M, self.N)
+
+    @cached_property
+    def projector(self) -> np.ndarray:
+        """S[l, q] = 2 h sin(l pi s_q) for interior rings: phi_l = S phi (trapezoid rule)."""
+        h = 1.0 / (self.M - 1)
+        q = np.arange(1, self.M - 1) * h
+        return 2.0 * h * np.sin(np.outer(self.series.wavenumber, q))
+
+    @cached_property
+    def singular_tails(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T1_n, T2_n) of the continuum series beyond the last term (zero on the network)."""
+        if self.family == "network":
+            z = np.zeros(self.Nm, dtype=complex)
+            return z, z
+        t = [self.kernels.singular_tail("p", mu, self.terms) for mu in self.mu]
+        return np.array([a for a, _ in t]), np.array([b for _, b in t])
+
+    @property
+    def real_field(self) -> bool:
+        return not self.spec.complex_valued
+
+    @cached_property
+    def used_modes(self) -> np.ndarray:
+        """FFT indices of the angular modes computed: all N for u; n = 0..N/2 for the real z, whose
+        other modes are the complex conjugates (c_{-n} = conj c_n)."""
+        return np.arange(self.N // 2 + 1) if self.real_field else np.arange(self.N)
+
+    @property
+    def Nm(self) -> int:
+        return len(self.used_modes)
+
+    @cached_property
+    def multiplicity(self) -> np.ndarray:
+        """How often each computed mode counts in a sum over all N modes (2 for +-n of a real field)."""
+        w = np.ones(self.Nm)
+        if self.real_field:
+            w[1:] = 2.0
+            if self.N % 2 == 0:
+                w[-1] = 1.0  # the Nyquist mode is its own partner
+        return w
+
+    def full_spectrum(self, X: Cx) -> Cx:
+        """All N angular coefficients from the computed ones (identity for u)."""
+        if not self.real_field:
+            return X
+        _, _, keep_re, keep_im = half_spectrum(self.N)
+        return Cx(ca.mtimes(X.re, keep_re), None if X.im is None else ca.mtimes(X.im, keep_im))
+
+    @cached_property
+    def mode_mask(self) -> np.ndarray:
+        """Sparsity of exp(Dh sigma_l s_k): entry (l, k) is kept unless |c_l| exp(D_lo Re sigma_l s_k)
+        is below tol * 1e-4 of the largest |c_l| for every admissible Dh >= D_lo (k = 0 always kept)."""
+        ser = self.series
+        s = np.arange(self.K + 1) / self.K
+        c = np.abs(ser.input_gain * ser.gain) + np.abs(ser.gain)
+        logmag = np.log(c + 1e-300)[:, None] + self.lower * np.real(ser.sigma)[:, None] * s[None, :]
+        keep = logmag > np.log(self.tol * 1e-4) + np.log(c.max())
+        keep[:, 0] = True
+        return keep.astype(float)
+
+    @property
+    def complex_kernels(self) -> bool:
+        return self.series.complex_valued
+
+    @cached_property
+    def angular_classes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(distinct mu values, index of each mode's value): mu_n = mu_{-n}, so every Dh-dependent
+        array is computed once per |n| and copied."""
+        uniq, index = np.unique(np.round(self.mu, 12), return_inverse=True)
+        return self.mu[[int(np.flatnonzero(index == u)[0]) for u in range(len(uniq))]], index
+
+    @cached_property
+    def small_pairs(self) -> np.ndarray:
+        """Flat (column-major) indices of the (|n|, l) pairs whose z = Dh Delta (sigma_l - mu) can be
+        small (|z| < 1/2 for some Dh >= D_lo): only they need the Taylor branch of psi0, psi1."""
+        mu_u, _ = self.angular_classes
+        gap = np.abs(self.series.sigma[None, :] - mu_u[:, None]) * self.lower / self.K
+        return np.flatnonzero((gap < 0.5).ravel(order="F"))
+
+    # ------------------------------------------------------------------ CasADi graph
+    def kernel_arrays(self, dhat) -> dict:
+        """Everything that depends on Dh, as Cx of MX: E (I x K+1), F (N x K+1), A, B (N x K), G1 (m).
+
+        exp(Dh sigma_l s_k) and exp(-Dh mu s_k) are powers of their first column (one exponential
+        per mode, relative error below K eps); entries below tol for every Dh >= D_lo are dropped
+        (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
+        """
+        ser, K = self.series, self.K
+        d = 1.0 / K
+        I = len(ser.sigma)
+        mu_u, index = self.angular_classes
+        U = len(mu_u)
+        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
+        e_sig = (sig * (dhat * d)).exp()  # I x 1
+        E_full = powers(e_sig, K)  # I x (K+1)
+        mask = ca.sparsify(ca.DM(self.mode_mask))
+        E = E_full.map(lambda x: x * mask)  # terms below tol at every Dh >= D_lo dropped
+        e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
+        Fu = powers(Cx(e_mu), K).re  # U x (K+1)
+        Z = (Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))) * (dhat * d)  # U x I
+        eZ = Cx(e_mu) @ e_sig.T()  # e^Z, separable
+        p0, p1 = psi_matrix(Z, eZ, self.small_pairs)
+        rowcoef = const(ser.input_gain * ser.gain * d).T()  # c_l Delta
+        ones = Cx(ca.DM.ones(U, 1))
+        EK = E[:, :K]
+        Au = ((p0 * (ones @ rowcoef)) @ EK) * Cx(Fu[:, :K])
+        Bu = ((p1 * (ones @ rowcoef)) @ EK) * Cx(Fu[:, :K])
+        t1, t2 = self.singular_tails
+        if np.any(t1 != 0):
+            first = [int(np.flatnonzero(index == u)[0]) for u in range(U)]
+            t1u, t2u = t1[first], t2[first]
+            Au = add_to_first_column(Au, const(t1u) * (1.0 / dhat) - const(t2u) * (1.0 / (dhat * dhat * d)))
+            Bu = add_to_first_column(Bu, const(t2u) * (1.0 / (dhat * dhat * d)))
+        expand = dense_as_sparse(np.eye(U)[index])  # N x U selection
+        A, B = expand @ Au, expand @ Bu
+        F = ca.mtimes(expand.re, Fu)
+        G1 = const(self.projector.T) @ (const(ser.gain) * E[:, K])  # m: gamma_0(1, tau_q) h
+        return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
+
+    def kernel_arrays_numpy(self, dhat: float) -> dict:
+        """The same arrays as `kernel_arrays`, in plain numpy (an independent second path)."""
+        ser, K = self.series, self.K
+        d = 1.0 / K
+        s = np.arange(K + 1) * d
+        E = np.exp(dhat * np.outer(ser.sigma, s))
+        F = np.exp(-dhat * np.outer(self.mu, s))
+        Z = dhat * d * (ser.sigma[None, :] - self.mu[:, None])
+        p0, p1 = psi_numpy(Z)
+        coef = (ser.input_gain * ser.gain * d)[None, :]
+        A = ((p0 * coef) @ E[:, :K]) * F[:, :K]
+        B = ((p1 * coef) @ E[:, :K]) * F[:, :K]
+        t1, t2 = self.singular_tails
+        A[:, 0] += t1 / dhat - t2 / (dhat * dhat * d)
+        B[:, 0] += t2 / (dhat * dhat * d)
+        G1 = self.projector.T @ (ser.gain * E[:, K])
+        return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
+
+    def phi(self, u: Cx) -> Cx:
+        """phi on the interior rings from positions u (M x N): weights (u - ubar)."""
+        w = const(self.weights[1:-1])
+        e = u[1:-1, :] - const(self.formation[1:-1, :])
+        return e * (w @ Cx(ca.DM.ones(1, self.N)))
+
+    def control_law(self, arrays: dict, dhat, phi: Cx, theta_hat: Cx) -> Cx:
+        """Phi_n (1 x N) solving the implicit law (equ-controller); theta_hat is K x N (k < K)."""
+        K = self.K
+        A, B, F = arrays["A"], arrays["B"], arrays["F"]
+        g = arrays["G1"].T() @ phi  # 1 x N, physical
+        gamma_term = angular_dft(g, self.used_modes) * Cx(F[:, K].T)
+        rev = dense_as_sparse(np.fliplr(np.eye(K))) @ theta_hat  # rev[j] = vartheta(tau_{K-1-j})
+        At, Bt = A.T(), B.T()  # K x N, row d
+        known = colsum(At[1:, :] * rev[: K - 1, :]) + colsum(Bt * rev)
+        return (gamma_term + known * dhat) / (1.0 - At[0, :] * dhat)
+
+    def modal_phi(self, phi: Cx) -> Cx:
+        """phi_{l, n} (I x N): sine coefficients of each angular mode."""
+        return angular_dft(const(self.projector) @ phi, self.used_modes)
+
+    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx) -> Cx:
+        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
+        A, B, E, F = arrays["A"].T(), arrays["B"].T(), arrays["E"], arrays["F"]
+        conv = convolve(self.K, self.Nm, A, B, theta_full)
+        gain = const(self.series.gain)
+        pred = (E.T() @ (phi_ln * (gain @ Cx(ca.DM.ones(1, self.Nm))))) * Cx(F.T)
+        return theta_full - conv * dhat - pred
+
+    def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None) -> Cx:
+        """P1_n(tau_k), (K+1) x N.  Form A (plant variables, SPEC section 6) unless phidot_ln is
+        given, then form B: int gamma_n(s, tau) d_t phi_n dtau with d_t phi from the network."""
+        ser = self.series
+        E, F = arrays["E"], arrays["F"]
+        gain = const(ser.gain)
+        ones = Cx(ca.DM.ones(1, self.Nm))
+        if phidot_ln is None:
+            sig = const(ser.sigma) @ ones - Cx(ca.DM.ones(len(ser.sigma), 1)) @ Cx(ca.DM(self.mu).T)
+            drive = sig * phi_ln + (const(ser.input_gain) @ ones) * (Cx(ca.DM.ones(len(ser.sigma), 1)) @ theta0)
+        else:
+            drive = phidot_ln
+        return (E.T() @ (drive * (gain @ ones))) * Cx(F.T)
+
+    def tau(self, h: Cx, p1: Cx):
+        """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval; a real field's
+        modes +-n are counted through their multiplicity)."""
+        Mm = ca.sparsify(ca.DM(mass_matrix(self.K)))
+        per_mode = ca.sum1(h.re * ca.mtimes(Mm, p1.re))
+        if h.im is not None and p1.im is not None:
+            per_mode += ca.sum1(h.im * ca.mtimes(Mm, p1.im))
+        return -4.0 * np.pi * ca.mtimes(per_mode, ca.DM(self.multiplicity))
+
+    def network_rate(self, u: Cx) -> Cx:
+        """d_t phi on the interior rings from the network's central differences (equ-disu)."""
+        A, B0, B1 = self.chain.operator(self.N)
+        m = self.M - 2
+        vec = lambda x: ca.reshape(x.T, m * self.N, 1)
+        ui = u[1:-1, :].map(vec)
+        u0 = u[0, :].map(lambda x: x.T)
+        u1 = u[self.M - 1, :].map(lambda x: x.T)
+        rate = sparse_const(A) @ ui + sparse_const(B0) @ u0 + sparse_const(B1) @ u1
+        rate = rate.map(lambda x: ca.reshape(x, self.N, m).T)
+        w = const(self.weights[1:-1])
+        return rate * (w @ Cx(ca.DM.ones(1, self.N)))
+
+
+# ---------------------------------------------------------------------- Cx helpers

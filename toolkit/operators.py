@@ -1,0 +1,225 @@
+"""Discrete operators of the control law: the angular DFT (real-input half spectrum), the
+(1 + s)-weighted mass matrix of piecewise-linear functions, the product-integration convolution
+along the actuator grid, powers of separable exponentials, psi0/psi1 on matrices, and CasADi
+constants (dense and sparse) as `Cx`.  Used by `fieldlaw`; nothing here knows the design."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sps
+
+from .cx import Cx
+from .network import from_angular_modes, to_angular_modes
+from .series import psi_function
+
+__all__ = [
+    "dft_matrix",
+    "idft_matrix",
+    "half_spectrum",
+    "angular_dft",
+    "mass_matrix",
+    "powers",
+    "psi_matrix",
+    "psi_numpy",
+    "const",
+    "sparse_const",
+    "dense_as_sparse",
+    "colsum",
+    "convolution_function",
+    "convolve",
+    "add_to_first_column",
+]
+
+
+def dft_matrix(N: int) -> np.ndarray:
+    """F[n, j] with v_n = sum_j F[n, j] v_j (network.to_angular_modes as a matrix)."""
+    return to_angular_modes(np.eye(N), axis=0)
+
+
+def idft_matrix(N: int) -> np.ndarray:
+    """G[j, n] with v_j = sum_n G[j, n] v_n (network.from_angular_modes as a matrix)."""
+    return from_angular_modes(np.eye(N), axis=0)
+
+
+@cache
+def half_spectrum(N: int):
+    """Constants of the real-input DFT: rows of the DFT matrix for n = 0..N/2 (FFT order) and the
+    sparse maps that rebuild all N coefficients of a real signal (c_{-n} = conj c_n)."""
+    F = dft_matrix(N)
+    H = N // 2 + 1
+    FH = F[:H]
+    keep_re = np.zeros((H, N))
+    keep_im = np.zeros((H, N))
+    for k in range(N):
+        src = k if k < H else N - k  # FFT index of -n is N - k
+        keep_re[src, k] = 1.0
+        keep_im[src, k] = 1.0 if k < H else -1.0
+    return (
+        ca.DM(np.ascontiguousarray(FH.real.T)),
+        ca.DM(np.ascontiguousarray(FH.imag.T)),
+        sparse_const(sps.coo_matrix(keep_re)).re,
+        sparse_const(sps.coo_matrix(keep_im)).re,
+    )
+
+
+def angular_dft(X: Cx, used: np.ndarray) -> Cx:
+    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row, by
+    real-input half-spectrum products (half the multiply-adds of a complex-by-complex product)."""
+    N = X.re.shape[1]
+    FHr, FHi, keep_re, keep_im = half_spectrum(N)
+    half = len(used) == N // 2 + 1 and np.array_equal(used, np.arange(N // 2 + 1))
+    if X.im is None and half:
+        return Cx(ca.mtimes(X.re, FHr), ca.mtimes(X.re, FHi))
+
+    def real_dft(x):
+        return ca.mtimes(ca.mtimes(x, FHr), keep_re), ca.mtimes(ca.mtimes(x, FHi), keep_im)
+
+    ar, ai = real_dft(X.re)
+    out = Cx(ar, ai)
+    if X.im is not None:
+        br, bi = real_dft(X.im)
+        out = Cx(ar - bi, ai + br)
+    if len(used) == N:
+        return out
+    cols = used.tolist()
+    return Cx(out.re[:, cols], out.im[:, cols])
+
+
+def mass_matrix(K: int) -> np.ndarray:
+    """int_0^1 (1 + s) f g ds = f^T M g for piecewise-linear f, g on s_k = k/K (exact)."""
+    x, w = np.polynomial.legendre.leggauss(3)
+    Mm = np.zeros((K + 1, K + 1))
+    d = 1.0 / K
+    for k in range(K):
+        s = k * d + (x + 1) * d / 2
+        wt = w * d / 2 * (1 + s)
+        phi0 = (s - k * d) / d
+        basis = np.vstack([1 - phi0, phi0])
+        Mm[k : k + 2, k : k + 2] += (basis * wt) @ basis.T
+    return Mm
+
+
+def powers(base: Cx, K: int) -> Cx:
+    """[1, b, b^2, ..., b^K] column by column for a column vector b."""
+    ones = ca.DM.ones(base.re.shape[0], 1)
+    cols = [Cx(ones, None if base.im is None else 0 * ones), base]
+    for _ in range(K - 1):
+        cols.append(cols[-1] * base)
+    re = ca.horzcat(*[c.re for c in cols])
+    im = None if base.im is None else ca.horzcat(*[c.im for c in cols])
+    return Cx(re, im)
+
+
+def psi_matrix(Z: Cx, eZ: Cx, small: np.ndarray) -> tuple[Cx, Cx]:
+    """psi0, psi1 elementwise: closed forms everywhere, the guarded version (series.psi_function)
+    on the entries that can be small."""
+    shape = Z.re.shape
+    safe = Z
+    if len(small):
+        bump = np.zeros(shape[0] * shape[1])
+        bump[small] = 1.0
+        safe = Z + Cx(ca.reshape(ca.DM(bump), *shape))  # keeps the unused closed forms finite
+    z2 = safe * safe
+    p0 = (eZ - 1.0 - safe) / z2
+    p1 = (eZ * (safe - 1.0) + 1.0) / z2
+    if not len(small):
+        return p0, p1
+    cplx = Z.im is not None
+    fn = psi_function(cplx).map(len(small))
+    pick = lambda x: ca.vec(x)[small.tolist()].T
+    ins = [pick(Z.re)] + ([pick(Z.im)] if cplx else []) + [pick(eZ.re)] + ([pick(eZ.im)] if cplx else [])
+    g0r, g0i, g1r, g1i = fn(*ins)
+
+    def put(full: Cx, re, im) -> Cx:
+        out_re = ca.vec(full.re)
+        out_re[small.tolist()] = re.T
+        out_im = None
+        if full.im is not None:
+            out_im = ca.vec(full.im)
+            out_im[small.tolist()] = im.T
+        return Cx(ca.reshape(out_re, *shape), None if out_im is None else ca.reshape(out_im, *shape))
+
+    return put(p0, g0r, g0i), put(p1, g1r, g1i)
+
+
+def psi_numpy(z: np.ndarray):
+    """psi0, psi1 of series.py in numpy: Taylor series for |z| < 1, closed forms beyond."""
+    z = np.asarray(z, dtype=complex)
+    small = np.abs(z) < 1.0
+    zs = np.where(small, 1.0, z)
+    p0 = (np.expm1(zs) - zs) / zs**2
+    p1 = (np.exp(zs) * (zs - 1.0) + 1.0) / zs**2
+    t0 = np.zeros_like(z)
+    t1 = np.zeros_like(z)
+    for k in range(17, -1, -1):
+        fact = float(np.prod(np.arange(1, k + 3)))
+        t0 = t0 * z + 1.0 / fact
+        t1 = t1 * z + (k + 1) / fact
+    return np.where(small, t0, p0), np.where(small, t1, p1)
+
+
+def const(x) -> Cx:
+    """A numpy constant (complex allowed) as Cx of dense DM; a zero imaginary part is dropped."""
+    x = np.asarray(x)
+    if x.ndim == 1:
+        x = x.reshape(-1, 1)
+    if np.iscomplexobj(x) and np.any(x.imag != 0):
+        return Cx(ca.DM(np.ascontiguousarray(x.real)), ca.DM(np.ascontiguousarray(x.imag)))
+    return Cx(ca.DM(np.ascontiguousarray(np.real(x)).astype(float)))
+
+
+def sparse_const(mat) -> Cx:
+    """A scipy sparse matrix as Cx of sparse DM (DM.triplet sorts the entries)."""
+    mat = mat.tocoo()
+    n, m = mat.shape
+    part = lambda v: ca.DM.triplet(mat.row.tolist(), mat.col.tolist(), ca.DM(v), n, m)
+    data = np.asarray(mat.data)
+    if np.iscomplexobj(data) and np.any(data.imag != 0):
+        return Cx(part(data.real), part(data.imag))
+    return Cx(part(np.real(data)))
+
+
+def colsum(x: Cx) -> Cx:
+    """Column sums."""
+    return Cx(ca.sum1(x.re), None if x.im is None else ca.sum1(x.im))
+
+
+def dense_as_sparse(mat) -> Cx:
+    """A dense numpy matrix as Cx of sparse DM (its zeros become structural)."""
+    return sparse_const(sps.coo_matrix(mat))
+
+
+@cache
+def convolution_function(K: int) -> ca.Function:
+    """c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1]: the product integration of p_n against
+    a piecewise-linear vartheta on every node at once (one mode; real parts)."""
+    a, b, v = ca.SX.sym("a", K), ca.SX.sym("b", K), ca.SX.sym("v", K + 1)
+    rows = [ca.SX(0)]
+    for k in range(1, K + 1):
+        rows.append(sum(a[d] * v[k - d] + b[d] * v[k - d - 1] for d in range(k)))
+    return ca.Function("convolve", [a, b, v], [ca.vertcat(*rows)])
+
+
+def convolve(K: int, N: int, A: Cx, B: Cx, v: Cx) -> Cx:
+    """Per-mode convolution (columns are modes), complex via four (or two) real ones."""
+    fn = convolution_function(K).map(N)
+    out_re = fn(A.re, B.re, v.re)
+    out_im = fn(A.re, B.re, v.im) if v.im is not None else None
+    if A.im is not None:
+        out_re = out_re - fn(A.im, B.im, v.im) if v.im is not None else out_re
+        extra = fn(A.im, B.im, v.re)
+        out_im = extra if out_im is None else out_im + extra
+    return Cx(out_re, out_im)
+
+
+def add_to_first_column(X: Cx, col: Cx) -> Cx:
+    """X with col added to its first column."""
+    n, k = X.re.shape
+    pad = lambda c: ca.horzcat(c, ca.DM.zeros(n, k - 1))
+    return X + Cx(pad(col.re), None if col.im is None else pad(col.im))
+
+
+# ---------------------------------------------------------------------- Controller
