@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.lyapunov import ChainInputs
 from toolkit.conditions import SIGMA_PAPER, ConditionSet
 from toolkit.design import load_design
+from toolkit.lyapunov import ChainInputs
 from toolkit.norms import proof_constants
 from toolkit.roa import grid_M1, optimise_M1
 

@@ -14,15 +14,6 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from toolkit.lyapunov import (
-    ChainInputs,
-    alphas,
-    best_eps1,
-    deltas_at,
-    eps1_bounds,
-    gain_constants,
-    paper_constants,
-)
 from toolkit.conditions import (
     COEFFICIENTS,
     SIGMA_PAPER,
@@ -33,6 +24,15 @@ from toolkit.conditions import (
     log_area,
     paper_b1_bound,
     paper_b2_bound,
+)
+from toolkit.lyapunov import (
+    ChainInputs,
+    alphas,
+    best_eps1,
+    deltas_at,
+    eps1_bounds,
+    gain_constants,
+    paper_constants,
 )
 
 S = sp.symbols("sigma1:15", positive=True)

@@ -13,10 +13,10 @@ from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from toolkit.lyapunov import ChainInputs, best_eps1, gain_constants, paper_constants
 from toolkit.cli_gains import gains, jsonable
 from toolkit.conditions import COEFFICIENTS, SIGMA_PAPER, ConditionSet, coefficient_function
 from toolkit.design import parse_design
+from toolkit.lyapunov import ChainInputs, best_eps1, gain_constants, paper_constants
 from toolkit.norms import proof_constants
 from toolkit.roa import grid_M1, maximise_area, maximise_kappa1, optimise_M1
 

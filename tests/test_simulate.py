@@ -12,9 +12,9 @@ import pytest
 from click.testing import CliRunner
 
 from toolkit.controller import projection
-from toolkit.operators import mass_matrix as _mass_matrix
 from toolkit.delay import DelayError, DelayLine
 from toolkit.design import DesignError, GridSpec, load_design, parse_design
+from toolkit.operators import mass_matrix as _mass_matrix
 from toolkit.simulate import SimulationError, SimulationOptions, mass_matrices, prepare_design, simulate
 
 if sys.version_info >= (3, 11):

@@ -91,9 +91,9 @@ def check(design, as_json):
     con.print(f"verdict: [{colour}]{report.verdict}[/{colour}]")
 
 
-from .cli_codegen import codegen  # noqa: E402  (subcommands live beside their modules)
-from .cli_gains import gains  # noqa: E402
-from .cli_simulate import simulate  # noqa: E402
+from .cli_codegen import codegen
+from .cli_gains import gains
+from .cli_simulate import simulate
 
 main.add_command(gains)
 main.add_command(simulate)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .lyapunov import ChainInputs, GainConstants, paper_constants
 from .conditions import SIGMA_PAPER, ConditionSet, PaperAssessment, assess_paper_bounds
+from .lyapunov import ChainInputs, GainConstants, paper_constants
 from .norms import ProofConstants, proof_constants
 from .roa import DEFAULT_MARGIN, Optimum, SigmaOptimum, maximise_area, maximise_kappa1, optimise_M1
 

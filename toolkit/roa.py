@@ -26,7 +26,6 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from .lyapunov import CA, NP, ChainInputs, GainConstants, eps1_bounds, gain_constants, log_terms
 from .conditions import (
     COEFFICIENTS,
     SIGMA_PAPER,
@@ -36,6 +35,7 @@ from .conditions import (
     coefficient_parts,
     log_area,
 )
+from .lyapunov import CA, NP, ChainInputs, GainConstants, eps1_bounds, gain_constants, log_terms
 
 __all__ = [
     "Optimum",
