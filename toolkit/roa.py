@@ -77,6 +77,15 @@ class Optimum:
         return d
 
 
+def _quiet_ipopt(opti: ca.Opti, **ipopt_options) -> None:
+    """IPOPT without output; options as IPOPT names them (tol, max_iter, ...)."""
+    opti.solver(
+        "ipopt",
+        {"print_time": False, "show_eval_warnings": False},
+        {"print_level": 0, "sb": "yes", **ipopt_options},
+    )
+
+
 def _coefficient_rows(cs: ConditionSet):
     """(index, P0, P1, N1, N2) at every delay the worst case may sit at."""
     for j, i in enumerate(cs.worst_index):
@@ -130,18 +139,7 @@ class _Problem:
         g = ca.vertcat(*cons) <= 0
         opti.subject_to(g)
         opti.minimize(lu - lt)
-        opti.solver(
-            "ipopt",
-            {"print_time": False, "show_eval_warnings": False},
-            {
-                "print_level": 0,
-                "sb": "yes",
-                "tol": 1e-11,
-                "acceptable_tol": 1e-9,
-                "max_iter": 500,
-                "bound_relax_factor": 0.0,
-            },
-        )
+        _quiet_ipopt(opti, tol=1e-11, max_iter=500, acceptable_tol=1e-9, bound_relax_factor=0.0)
         self.opti, self.x, self.g, self.names = opti, x, g, names
 
     def start(self, f1: float, f2: float, f3: float) -> np.ndarray:
@@ -332,11 +330,7 @@ def maximise_kappa1(
     if free_sigma:
         opti.subject_to(opti.bounded(-SIGMA_LOG_BOUND, ls, SIGMA_LOG_BOUND))
     opti.minimize(-k)
-    opti.solver(
-        "ipopt",
-        {"print_time": False, "show_eval_warnings": False},
-        {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 1000},
-    )
+    _quiet_ipopt(opti, tol=1e-10, max_iter=1000)
     best, converged = None, 0
     starts = _sigma_starts(free_sigma)
     for s0 in starts:
@@ -416,11 +410,7 @@ def maximise_area(
     opti.subject_to(opti.bounded(x0 + 1e-3, X, x0 + 100.0))  # keeps exp() finite while searching
     opti.subject_to(opti.bounded(y0 - 50.0, y, y0 + 100.0))
     opti.minimize(-(X - x0) * ca.dot(ca.DM(w), y - y0))
-    opti.solver(
-        "ipopt",
-        {"print_time": False, "show_eval_warnings": False},
-        {"print_level": 0, "sb": "yes", "tol": 1e-9, "max_iter": 2000},
-    )
+    _quiet_ipopt(opti, tol=1e-9, max_iter=2000)
     best, converged = None, 0
     starts = _sigma_starts(True)
     for s0 in starts:
