@@ -8,7 +8,11 @@ margin-kept supremum, so constraint boundaries are grid nodes):
   * "verification": the test's grid, 9 x 20000 x 9 (dense along b2, the free direction at the
     paper design's optimum, which is known only once solved).
 Prints each grid's time, its gap to the optimum (relative, in M1) and the ratio grid / optimiser
-(the optimiser's second call; the first, which loads the IPOPT plugin, is printed too).
+(the optimiser's second call; the first, which loads the IPOPT plugin, is printed too).  The
+isotropic grid is also run at n/4 and n/2 points per axis; the fitted gap ~ n^-p gives the n, and
+with time ~ n^3 the time, an isotropic grid needs to come within 1e-6 of the optimum (the
+accuracy the optimiser delivers): that extrapolated time over the optimiser's is the
+equal-accuracy ratio.
 Targets (issue 4): optimiser <= 2 s and >= 100x faster than the grid.
 """
 
@@ -71,6 +75,23 @@ def main() -> None:
             f"grid {name:24s}: {t * 1e3:9.1f} ms, {g['points']:.2e} points, gap {gap:.2e}; "
             f"ratio grid/optimiser = {t / t_opt:7.1f}x   target >= 100x"
         )
+
+    sizes, gaps, times = [], [], []
+    for n in (args.n // 4, args.n // 2, args.n):
+        w = np.geomspace(1e-4, 1.0, n)
+        t0 = time.perf_counter()
+        g = grid_M1(cs, inp, w, w, w)
+        times.append(time.perf_counter() - t0)
+        sizes.append(n)
+        gaps.append(-math.expm1(g["log_M1"] - opt.log_M1))
+    p = -np.polyfit(np.log(sizes), np.log(gaps), 1)[0]
+    n_needed = sizes[-1] * (gaps[-1] / 1e-6) ** (1.0 / p)
+    t_needed = times[-1] * (n_needed / sizes[-1]) ** 3
+    print(
+        f"isotropic gaps {', '.join(f'{x:.2e}' for x in gaps)} at n = {sizes}: gap ~ n^-{p:.2f}; "
+        f"1e-6 needs n = {n_needed:.3g} per axis, about {t_needed:.3g} s: equal-accuracy ratio "
+        f"grid/optimiser = {t_needed / t_opt:.3g}x   target >= 100x"
+    )
 
 
 if __name__ == "__main__":
