@@ -29,6 +29,14 @@ __all__ = [
 FIGURES = ("formation.png", "control.png", "delay_estimate.png", "tracking_errors.png", "l2_error.png")
 
 
+
+def _save(fig, path: Path) -> Path:
+    """Lay out, write the PNG and free the figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
 def _finite(*arrays) -> bool:
     return all(np.all(np.isfinite(a)) for a in arrays)
 
@@ -74,10 +82,7 @@ def plot_formation(result, path: Path) -> Path:
         ax.set_ylabel("y")
         ax.set_zlabel("z")
     fig.suptitle(_title(result) + "; red: target leader rings", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_controls(result, path: Path) -> Path:
@@ -90,10 +95,7 @@ def plot_controls(result, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(_title(result) + ": commands issued at t (applied at t + D)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_delay_estimate(result, path: Path) -> Path:
@@ -114,10 +116,7 @@ def plot_delay_estimate(result, path: Path) -> Path:
     a.grid(alpha=0.3)
     b.grid(alpha=0.3)
     a.set_title(_title(result), fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _tracked(M: int) -> list[int]:
@@ -138,10 +137,7 @@ def plot_tracking_errors(result, path: Path) -> Path:
         ax.legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(_title(result) + ": RMS error of each ring", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_l2_comparison(result, companion, path: Path) -> Path:
@@ -159,10 +155,7 @@ def plot_l2_comparison(result, companion, path: Path) -> Path:
         ax.legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(_title(result), fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def make_figures(result, companion, out_dir) -> list[Path]:
