@@ -70,7 +70,7 @@ def builds(designs, cache_root):
     """Generate all four steps (CasADi in this thread) into the session cache, as
     compiled_controller lays it out, and compile two at a time (2 cores) at -O3."""
     if not HAVE_CC:
-        pytest.skip("no C compiler on this machine")
+        pytest.fail("no C compiler found: the C code-generation tests need one (set $CC or install gcc)")
     dirs = {}
     for name, kernels in COMBOS:
         out = codegen.cache_entry(designs[name], kernels, cache_dir=cache_root)

@@ -35,6 +35,7 @@ d/d dhat comes from AD (`*_dhat` methods).  Argument order everywhere: (s, tau, 
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -111,18 +112,20 @@ def series_function(series: KernelSeries, kind: str, derivative: bool = False) -
     return ca.Function(f"{kind}{'_dhat' if derivative else ''}_{series.terms}", [s, tau, dhat, mu], parts)
 
 
-class _SeriesKernels:
+class _SeriesKernels(ABC):
     """Numeric evaluation of gamma, p, eta, q (and d/d dhat) through CasADi expressions."""
 
     tol: float
 
     # --- provided by subclasses ---------------------------------------------------------
-    def mu(self, n) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def mu(self, n) -> np.ndarray:
+        """Angular eigenvalue of mode n."""
 
     @property
-    def full_series(self) -> KernelSeries:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def full_series(self) -> KernelSeries:
+        """All the modal data the series are built from."""
 
     def _needs_all_terms(self) -> bool:
         return False

@@ -27,6 +27,7 @@ kept exactly, and the backends' agreement also checks the formation against the 
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -161,7 +162,7 @@ def _expm(Z: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- backends
 
 
-class _Backend:
+class _Backend(ABC):
     """Common interface: positions of the follower rings, advanced over one sub-interval."""
 
     name = ""
@@ -169,16 +170,17 @@ class _Backend:
     def __init__(self, networks: tuple[FieldNetwork, ...]):
         self.networks = {net.name: net for net in networks}
 
-    def set_positions(self, name: str, interior: np.ndarray) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def set_positions(self, name: str, interior: np.ndarray) -> None:
+        """Set the follower rings 1..M-2 (m x N)."""
 
-    def positions(self, name: str) -> np.ndarray:  # pragma: no cover - abstract
+    @abstractmethod
+    def positions(self, name: str) -> np.ndarray:
         """Follower rings 1..M-2 (m x N), physical (complex for u, real for z)."""
-        raise NotImplementedError
 
-    def advance(self, h: float, inputs: dict) -> None:  # pragma: no cover - abstract
+    @abstractmethod
+    def advance(self, h: float, inputs: dict) -> None:
         """Advance by h; inputs[name] = (w0, w1), the command U at ring M-1 at both ends (N each)."""
-        raise NotImplementedError
 
 
 class ExactBackend(_Backend):
