@@ -88,14 +88,15 @@ def angular_dft(X: Cx, used: np.ndarray) -> Cx:
     return Cx(out.re[:, cols], out.im[:, cols])
 
 
-def mass_matrix(K: int) -> np.ndarray:
-    """int_0^1 (1 + s) f g ds = f^T M g for piecewise-linear f, g on s_k = k/K (exact)."""
+def mass_matrix(K: int, weighted: bool = True) -> np.ndarray:
+    """int_0^1 (1 + s) f g ds = f^T M g (weighted) or int_0^1 f g ds = f^T M g, for piecewise-linear
+    f, g on s_k = k/K (exact: 3-point Gauss per cell)."""
     x, w = np.polynomial.legendre.leggauss(3)
     Mm = np.zeros((K + 1, K + 1))
     d = 1.0 / K
     for k in range(K):
         s = k * d + (x + 1) * d / 2
-        wt = w * d / 2 * (1 + s)
+        wt = w * d / 2 * ((1 + s) if weighted else 1.0)
         phi0 = (s - k * d) / d
         basis = np.vstack([1 - phi0, phi0])
         Mm[k : k + 2, k : k + 2] += (basis * wt) @ basis.T

@@ -34,6 +34,7 @@ from .delay import HOLDS, DelayLine
 from .design import AdaptationSpec, Design, DesignError, SimulationSpec
 from .formation import network_formation
 from .network import s_grid, theta_grid
+from .operators import mass_matrix
 from .plant import BACKENDS, field_networks, make_backend
 
 __all__ = [
@@ -145,16 +146,8 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
 
 def mass_matrices(K: int) -> tuple[np.ndarray, np.ndarray]:
     """(M0, M1): int_0^1 f g ds = f^T M0 g and int_0^1 (1+s) f g ds = f^T M1 g for piecewise-linear
-    f, g on s_k = k/K (exact: 3-point Gauss per cell), the quadrature of the controller's tau."""
-    x, w = np.polynomial.legendre.leggauss(3)
-    d = 1.0 / K
-    M0, M1 = np.zeros((K + 1, K + 1)), np.zeros((K + 1, K + 1))
-    for k in range(K):
-        s = k * d + (x + 1) * d / 2
-        b = np.vstack([1 - (s - k * d) / d, (s - k * d) / d])
-        M0[k : k + 2, k : k + 2] += (b * (w * d / 2)) @ b.T
-        M1[k : k + 2, k : k + 2] += (b * (w * d / 2 * (1 + s))) @ b.T
-    return M0, M1
+    f, g on s_k = k/K: the controller's quadrature of tau (operators.mass_matrix)."""
+    return mass_matrix(K, weighted=False), mass_matrix(K)
 
 
 # ---------------------------------------------------------------------------- controller
