@@ -148,12 +148,15 @@ def _lift(x) -> Cx:
     return Cx(x)
 
 
-def cx_const(x, tol: float = 0.0) -> Cx:
-    """A numpy (complex) constant as Cx of DM; the imaginary part is dropped when exactly zero."""
+def cx_const(x) -> Cx:
+    """A numpy (complex) constant as Cx of dense DM (vectors as columns); an imaginary part that is
+    exactly zero is dropped, so real data costs real arithmetic."""
     x = np.asarray(x)
-    re = np.real(x).astype(float)
-    im = np.imag(x).astype(float) if np.iscomplexobj(x) else np.zeros_like(re)
-    as_dm = (lambda a: ca.DM(a)) if x.ndim <= 2 else None
-    if as_dm is None:
+    if x.ndim > 2:
         raise ValueError("cx_const takes scalars, vectors or matrices")
-    return Cx(as_dm(re), None if np.all(np.abs(im) <= tol) else as_dm(im))
+    if x.ndim == 1:
+        x = x.reshape(-1, 1)
+    re = ca.DM(np.ascontiguousarray(np.real(x)).astype(float))
+    if np.iscomplexobj(x) and np.any(x.imag != 0):
+        return Cx(re, ca.DM(np.ascontiguousarray(x.imag)))
+    return Cx(re)

@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sps
 
-from .cx import Cx
+from .cx import Cx, cx_const
 from .network import from_angular_modes, to_angular_modes
 from .series import psi_function
 
@@ -162,14 +162,7 @@ def psi_numpy(z: np.ndarray):
     return np.where(small, t0, p0), np.where(small, t1, p1)
 
 
-def const(x) -> Cx:
-    """A numpy constant (complex allowed) as Cx of dense DM; a zero imaginary part is dropped."""
-    x = np.asarray(x)
-    if x.ndim == 1:
-        x = x.reshape(-1, 1)
-    if np.iscomplexobj(x) and np.any(x.imag != 0):
-        return Cx(ca.DM(np.ascontiguousarray(x.real)), ca.DM(np.ascontiguousarray(x.imag)))
-    return Cx(ca.DM(np.ascontiguousarray(np.real(x)).astype(float)))
+const = cx_const  # a numpy constant as Cx of dense DM (toolkit.cx)
 
 
 def sparse_const(mat) -> Cx:

@@ -25,7 +25,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from .cx import Cx
+from .cx import Cx, cx_const
 
 __all__ = ["flux_series", "psi0", "psi1", "psi_function", "sine_series"]
 
@@ -87,23 +87,17 @@ def psi_function(complex_valued: bool) -> ca.Function:
     return ca.Function("psi", ins, outs)
 
 
-def _const(values) -> Cx:
-    values = np.asarray(values, dtype=complex)
-    im = values.imag
-    return Cx(ca.DM(values.real), None if np.all(im == 0) else ca.DM(im))
-
-
 def sine_series(s, tau, dhat, mu, sigma, coef, wavenumber) -> Cx:
     """sum_l coef_l exp(dhat (sigma_l - mu) s) sin(k_l tau) as a Cx of SX scalars."""
-    rate = _const(np.asarray(sigma, dtype=complex)) - mu
+    rate = cx_const(np.asarray(sigma, dtype=complex)) - mu
     expo = (rate * (dhat * s)).exp()
     basis = ca.sin(ca.DM(np.asarray(wavenumber, dtype=float)) * tau)
-    terms = expo * _const(coef) * Cx(basis)
+    terms = expo * cx_const(coef) * Cx(basis)
     return Cx(ca.sum1(terms.re), None if terms.im is None else ca.sum1(terms.im))
 
 
 def flux_series(x, dhat, mu, sigma, coef) -> Cx:
     """sum_l coef_l exp(dhat (sigma_l - mu) x) as a Cx of SX scalars."""
-    rate = _const(np.asarray(sigma, dtype=complex)) - mu
-    terms = (rate * (dhat * x)).exp() * _const(coef)
+    rate = cx_const(np.asarray(sigma, dtype=complex)) - mu
+    terms = (rate * (dhat * x)).exp() * cx_const(coef)
     return Cx(ca.sum1(terms.re), None if terms.im is None else ca.sum1(terms.im))
