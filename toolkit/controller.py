@@ -105,13 +105,13 @@ class Controller:
         Phi = law.control_law(arrays, dhat, phi, th)
         Phi_all = law.full_spectrum(Phi)
         U = (Phi_all @ const(idft_matrix(N).T)) * (1.0 / complex(law.weights[-1]))
-        out = {"Phi": Phi_all, "U": U}
+        out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
             full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
             phi_ln = law.modal_phi(phi)
             h = law.transformation(arrays, dhat, phi_ln, full)
             p1 = law.p1(arrays, phi_ln, full[0, :])
-            out.update(h=h, P1=p1, tau=law.tau(h, p1))
+            out.update(h=h, P1=p1, tau=law.tau(h, p1), phi_ln=phi_ln)
         return out
 
     @cached_property
@@ -183,9 +183,8 @@ class Controller:
         dhat = ca.MX.sym("dhat")
         u = Cx(pr, None if law.real_field else pi)  # a real field ignores pos_im
         out = self._field_outputs(name, u, Cx(tr, ti), dhat, True)
-        arrays = law.kernel_arrays(dhat)
         rate_ln = law.modal_phi(law.network_rate(u))
-        p1b = law.p1(arrays, law.modal_phi(law.phi(u)), None, phidot_ln=rate_ln)
+        p1b = law.p1(out["arrays"], out["phi_ln"], None, phidot_ln=rate_ln)  # the same kernel arrays
         full = law.full_spectrum
         fn = ca.Function(
             f"field_{name}",
