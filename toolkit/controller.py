@@ -109,8 +109,9 @@ class Controller:
         if update:
             full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
             phi_ln = law.modal_phi(phi)
-            h = law.transformation(arrays, dhat, phi_ln, full)
-            p1 = law.p1(arrays, phi_ln, full[0, :])
+            pred = law.predicted(arrays, phi_ln)
+            h = law.transformation(arrays, dhat, phi_ln, full, predicted=pred)
+            p1 = law.p1(arrays, phi_ln, full[0, :], predicted=pred)
             out.update(h=h, P1=p1, tau=law.tau(h, p1), phi_ln=phi_ln)
         return out
 
@@ -189,7 +190,7 @@ class Controller:
         fn = ca.Function(
             f"field_{name}",
             [pr, pi, tr, ti, dhat],
-            [*out["Phi"].parts(), *full(out["h"]).parts(), *full(out["P1"]).parts(), *full(p1b).parts(), out["tau"]],
+            [*out["Phi"].parts(), *full(out["h"]).parts(), *full(out["P1"].T()).parts(), *full(p1b.T()).parts(), out["tau"]],
             ["pos_re", "pos_im", "vt_re", "vt_im", "dhat"],
             ["Phi_re", "Phi_im", "h_re", "h_im", "P1_re", "P1_im", "P1B_re", "P1B_im", "tau"],
         )

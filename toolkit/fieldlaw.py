@@ -18,7 +18,7 @@ from .network import Chain, angular_modes
 from .operators import (
     add_to_first_column,
     angular_dft,
-    colsum,
+    rowsum,
     const,
     convolve,
     dense_as_sparse,
@@ -27,6 +27,7 @@ from .operators import (
     powers,
     psi_matrix,
     psi_numpy,
+    sine_factors,
     sparse_const,
 )
 
@@ -139,8 +140,9 @@ class FieldLaw:
         """All N angular coefficients from the computed ones (identity for u)."""
         if not self.real_field:
             return X
-        _, _, keep_re, keep_im = half_spectrum(self.N)
-        return Cx(ca.mtimes(X.re, keep_re), None if X.im is None else ca.mtimes(X.im, keep_im))
+        _, keep_re, keep_im = half_spectrum(self.N)
+        keep = lambda k: dense_as_sparse(k).re
+        return Cx(ca.mtimes(X.re, keep(keep_re)), None if X.im is None else ca.mtimes(X.im, keep(keep_im)))
 
     @cached_property
     def mode_mask(self) -> np.ndarray:
@@ -207,9 +209,8 @@ class FieldLaw:
             t1u, t2u = t1[first], t2[first]
             Au = add_to_first_column(Au, const(t1u) * (1.0 / dhat) - const(t2u) * (1.0 / (dhat * dhat * d)))
             Bu = add_to_first_column(Bu, const(t2u) * (1.0 / (dhat * dhat * d)))
-        expand = dense_as_sparse(np.eye(U)[index])  # N x U selection
-        A, B = expand @ Au, expand @ Bu
-        F = ca.mtimes(expand.re, Fu)
+        rows = index.tolist()  # mode n reads its class's row
+        A, B, F = Au[rows, :], Bu[rows, :], Fu[rows, :]
         G1 = const(self.projector.T) @ (const(ser.gain) * E[:, K])  # m: gamma_0(1, tau_q) h
         return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
 
@@ -243,44 +244,69 @@ class FieldLaw:
         A, B, F = arrays["A"], arrays["B"], arrays["F"]
         g = arrays["G1"].T() @ phi  # 1 x N, physical
         gamma_term = angular_dft(g, self.used_modes) * Cx(F[:, K].T)
-        rev = dense_as_sparse(np.fliplr(np.eye(K))) @ theta_hat  # rev[j] = vartheta(tau_{K-1-j})
-        At, Bt = A.T(), B.T()  # K x N, row d
-        known = colsum(At[1:, :] * rev[: K - 1, :]) + colsum(Bt * rev)
-        return (gamma_term + known * dhat) / (1.0 - At[0, :] * dhat)
+        rev = theta_hat[list(range(K - 1, -1, -1)), :].T()  # N x K, column j = vartheta(tau_{K-1-j})
+        known = rowsum(A[:, 1:] * rev[:, : K - 1]) + rowsum(B * rev)
+        return (gamma_term + known.T() * dhat) / (1.0 - A[:, 0].T() * dhat)
+
+    @cached_property
+    def projector_factors(self):
+        """S^T as two sparse factors (operators.sine_factors), or S^T dense if S lacks the symmetry."""
+        f = sine_factors(self.projector)
+        return f if f is not None else (ca.DM(self.projector.T),)
 
     def modal_phi(self, phi: Cx) -> Cx:
-        """phi_{l, n} (I x N): sine coefficients of each angular mode."""
-        return angular_dft(const(self.projector) @ phi, self.used_modes)
+        """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product
+        has the data on the left and a sparse constant on the right (vectorisable C)."""
+        # Nm x (M - 2); dense, so that a real field's structurally zero Im of modes 0, N/2 does not
+        # send the products below to CasADi's general sparse kernel
+        out = angular_dft(phi, self.used_modes).T().map(ca.densify)
+        for factor in self.projector_factors:
+            out = out.map(lambda x, f=factor: ca.mtimes(x, f))
+        return out
 
-    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx) -> Cx:
-        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
-        A, B, E, F = arrays["A"].T(), arrays["B"].T(), arrays["E"], arrays["F"]
-        conv = convolve(self.K, self.Nm, A, B, theta_full)
-        gain = const(self.series.gain)
-        pred = (E.T() @ (phi_ln * (gain @ Cx(ca.DM.ones(1, self.Nm))))) * Cx(F.T)
-        return theta_full - conv * dhat - pred
-
-    def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None) -> Cx:
-        """P1_n(tau_k), (K+1) x N.  Form A (plant variables, SPEC section 6) unless phidot_ln is
-        given, then form B: int gamma_n(s, tau) d_t phi_n dtau with d_t phi from the network."""
+    def _e_gain(self, arrays: dict) -> tuple[Cx, Cx]:
+        """E scaled by the series gain, and by gain * sigma: I x (K+1), masked."""
         ser = self.series
-        E, F = arrays["E"], arrays["F"]
-        gain = const(ser.gain)
-        ones = Cx(ca.DM.ones(1, self.Nm))
-        if phidot_ln is None:
-            sig = const(ser.sigma) @ ones - Cx(ca.DM.ones(len(ser.sigma), 1)) @ Cx(ca.DM(self.mu).T)
-            drive = sig * phi_ln + (const(ser.input_gain) @ ones) * (Cx(ca.DM.ones(len(ser.sigma), 1)) @ theta0)
-        else:
-            drive = phidot_ln
-        return (E.T() @ (drive * (gain @ ones))) * Cx(F.T)
+        ones = Cx(ca.DM.ones(1, self.K + 1))
+        E = arrays["E"]
+        return E * (const(ser.gain) @ ones), E * (const(ser.gain * ser.sigma) @ ones)
+
+    def predicted(self, arrays: dict, phi_ln: Cx) -> tuple[Cx, Cx]:
+        """(int gamma_n(s_k, tau) phi_n dtau, the same with gamma's s-derivative kernel): Nm x (K+1)
+        each, from one product phi_ln @ [E g | E g sigma] (modes as rows)."""
+        Eg, Egs = self._e_gain(arrays)
+        both = phi_ln @ Cx(ca.horzcat(Eg.re, Egs.re), _hcat(Eg.im, Egs.im, Eg.re.shape))
+        k1 = self.K + 1
+        return both[:, :k1], both[:, k1:]
+
+    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx, predicted=None) -> Cx:
+        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
+        A, B, F = arrays["A"].T(), arrays["B"].T(), arrays["F"]
+        conv = convolve(self.K, self.Nm, A, B, theta_full)
+        pred = (predicted or self.predicted(arrays, phi_ln))[0] * Cx(F)
+        return theta_full - conv * dhat - pred.T()
+
+    def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None, predicted=None) -> Cx:
+        """P1_n(tau_k), Nm x (K+1) (modes as rows).  Form A (plant variables, SPEC section 6) unless
+        phidot_ln is given, then form B: int gamma_n(s, tau) d_t phi_n dtau with d_t phi from the
+        network.  Form A: sum_l g_l E_l(k) ((sigma_l - mu_n) phi_nl + b_l vartheta_n(0)) F_n(k)."""
+        F = Cx(arrays["F"])
+        if phidot_ln is not None:
+            Eg, _ = self._e_gain(arrays)
+            return (phidot_ln @ Eg) * F
+        plain, weighted = predicted or self.predicted(arrays, phi_ln)
+        Eg, _ = self._e_gain(arrays)
+        ig = const(self.series.input_gain).T() @ Eg  # 1 x (K+1)
+        mu = const(self.mu) @ Cx(ca.DM.ones(1, self.K + 1))
+        return (weighted - mu * plain + theta0.T() @ ig) * F
 
     def tau(self, h: Cx, p1: Cx):
         """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval; a real field's
-        modes +-n are counted through their multiplicity)."""
-        Mm = ca.sparsify(ca.DM(mass_matrix(self.K)))
-        per_mode = ca.sum1(h.re * ca.mtimes(Mm, p1.re))
+        modes +-n are counted through their multiplicity); h is (K+1) x Nm, p1 Nm x (K+1)."""
+        Mm = ca.sparsify(ca.DM(mass_matrix(self.K)))  # symmetric: (M P1_n)^T = P1^T M
+        per_mode = ca.sum1(h.re * ca.mtimes(p1.re, Mm).T)
         if h.im is not None and p1.im is not None:
-            per_mode += ca.sum1(h.im * ca.mtimes(Mm, p1.im))
+            per_mode += ca.sum1(h.im * ca.mtimes(p1.im, Mm).T)
         return -4.0 * np.pi * ca.mtimes(per_mode, ca.DM(self.multiplicity))
 
     def network_rate(self, u: Cx) -> Cx:
@@ -298,3 +324,11 @@ class FieldLaw:
 
 
 # ---------------------------------------------------------------------- Cx helpers
+
+
+def _hcat(a, b, shape):
+    """horzcat of two optional parts (None = zero) of the given shape each."""
+    if a is None and b is None:
+        return None
+    z = ca.DM.zeros(*shape)
+    return ca.horzcat(z if a is None else a, z if b is None else b)

@@ -20,6 +20,7 @@ __all__ = [
     "idft_matrix",
     "half_spectrum",
     "angular_dft",
+    "sine_factors",
     "mass_matrix",
     "powers",
     "psi_matrix",
@@ -27,7 +28,7 @@ __all__ = [
     "const",
     "sparse_const",
     "dense_as_sparse",
-    "colsum",
+    "rowsum",
     "convolution_function",
     "convolve",
     "add_to_first_column",
@@ -46,46 +47,93 @@ def idft_matrix(N: int) -> np.ndarray:
 
 @cache
 def half_spectrum(N: int):
-    """Constants of the real-input DFT: rows of the DFT matrix for n = 0..N/2 (FFT order) and the
-    sparse maps that rebuild all N coefficients of a real signal (c_{-n} = conj c_n)."""
+    """Constants of the real-input DFT.  CS (N x N) holds the columns Re F_n for n = 0..N/2 and
+    Im F_n for n = 1..(N-1)/2 (FFT order): the imaginary parts of modes 0 and N/2 are identically
+    zero and are left out, so that `data @ CS` has no structurally zero column and CasADi generates
+    it as a vectorisable dense-times-sparse product (casadi_mtimes_dense_sparse needs a dense
+    result).  keep_re, keep_im (H x N) rebuild all N coefficients of a real signal
+    (c_{-n} = conj c_n) from its half spectrum."""
     F = dft_matrix(N)
     H = N // 2 + 1
     FH = F[:H]
+    S = (N - 1) // 2
+    cs = np.hstack([FH.real.T, FH.imag[1 : 1 + S].T])
+    cs[np.abs(cs) < 1e-14 / N] = 0.0  # the zeros of sin(2 pi n j / N), exact in the formula
     keep_re = np.zeros((H, N))
     keep_im = np.zeros((H, N))
     for k in range(N):
         src = k if k < H else N - k  # FFT index of -n is N - k
         keep_re[src, k] = 1.0
         keep_im[src, k] = 1.0 if k < H else -1.0
-    return (
-        ca.DM(np.ascontiguousarray(FH.real.T)),
-        ca.DM(np.ascontiguousarray(FH.imag.T)),
-        sparse_const(sps.coo_matrix(keep_re)).re,
-        sparse_const(sps.coo_matrix(keep_im)).re,
-    )
+    return dense_as_sparse(cs).re, keep_re, keep_im
+
+
+@cache
+def _full_spectrum_maps(N: int):
+    """Sparse maps from [Xh | Yh] (n x 2N, the half spectra of two real signals x, y as `data @ CS`
+    gives them) to the full spectrum of x + j y: re = [Xh | Yh] @ P_re, im = [Xh | Yh] @ P_im."""
+    _, keep_re, keep_im = half_spectrum(N)
+    H, S = N // 2 + 1, (N - 1) // 2
+    z_re, z_im = np.zeros((H, N)), np.zeros((S, N))
+    im = keep_im[1 : 1 + S]
+    re_map = np.vstack([keep_re, z_im, z_re, -im])  # Re(x_n) - Im(y_n)
+    im_map = np.vstack([z_re, im, keep_re, z_im])  # Im(x_n) + Re(y_n)
+    return dense_as_sparse(re_map).re, dense_as_sparse(im_map).re
 
 
 def angular_dft(X: Cx, used: np.ndarray) -> Cx:
-    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row, by
-    real-input half-spectrum products (half the multiply-adds of a complex-by-complex product)."""
+    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row: one
+    dense-times-sparse product per real part with the half-spectrum constant (half the
+    multiply-adds of a complex product), then sparse +-1 maps to the modes asked for."""
     N = X.re.shape[1]
-    FHr, FHi, keep_re, keep_im = half_spectrum(N)
-    half = len(used) == N // 2 + 1 and np.array_equal(used, np.arange(N // 2 + 1))
-    if X.im is None and half:
-        return Cx(ca.mtimes(X.re, FHr), ca.mtimes(X.re, FHi))
-
-    def real_dft(x):
-        return ca.mtimes(ca.mtimes(x, FHr), keep_re), ca.mtimes(ca.mtimes(x, FHi), keep_im)
-
-    ar, ai = real_dft(X.re)
-    out = Cx(ar, ai)
-    if X.im is not None:
-        br, bi = real_dft(X.im)
-        out = Cx(ar - bi, ai + br)
+    CS, _, _ = half_spectrum(N)
+    H, S = N // 2 + 1, (N - 1) // 2
+    xh = ca.mtimes(X.re, CS)
+    if X.im is None and len(used) == H and np.array_equal(used, np.arange(H)):
+        n = X.re.shape[0]
+        zero = ca.DM(n, 1)  # structurally zero Im of mode 0 (and of N/2 for even N)
+        im = ca.horzcat(zero, xh[:, H:], *([zero] if N % 2 == 0 else []))
+        return Cx(xh[:, :H], im)
+    if X.im is None:
+        X = Cx(X.re, ca.DM(*X.re.shape))
+    both = ca.horzcat(xh, ca.mtimes(X.im, CS))
+    P_re, P_im = _full_spectrum_maps(N)
+    re, im = ca.mtimes(both, P_re), ca.mtimes(both, P_im)
     if len(used) == N:
-        return out
+        return Cx(re, im)
     cols = used.tolist()
-    return Cx(out.re[:, cols], out.im[:, cols])
+    return Cx(re[:, cols], im[:, cols])
+
+
+def sine_factors(S: np.ndarray, tol: float = 1e-12) -> tuple[ca.DM, ca.DM] | None:
+    """S^T = Fold @ Blk for a sine projector S[l, q] = c sin(w_l pi q / P), q = 1..P-1, with integer
+    w_l: sin(w pi (P - q)/P) = -(-1)^w sin(w pi q / P), so odd w see x_q + x_{P-q} and even w see
+    x_q - x_{P-q} (and the middle node, for even P, only odd w).  Both factors are sparse; the
+    product has 1/2 + O(1/P) of the multiply-adds of S^T.  None if S has not this symmetry."""
+    I, m = S.shape
+    P = m + 1
+    half = (P - 1) // 2
+    q = np.arange(1, half + 1)
+    fold = np.zeros((m, 2 * half + (P % 2 == 0)))
+    fold[q - 1, q - 1] = 1.0
+    fold[P - q - 1, q - 1] = 1.0  # sums a_q
+    fold[q - 1, half + q - 1] = 1.0
+    fold[P - q - 1, half + q - 1] = -1.0  # differences d_q
+    if P % 2 == 0:
+        fold[P // 2 - 1, -1] = 1.0  # the middle node
+    mirrored = S[:, ::-1]
+    odd = np.all(np.abs(mirrored - S) <= tol * np.abs(S).max(), axis=1)
+    even = np.all(np.abs(mirrored + S) <= tol * np.abs(S).max(), axis=1)
+    if not np.all(odd | even):
+        return None
+    blk = np.zeros((fold.shape[1], I))
+    blk[:half, odd] = S[odd][:, :half].T
+    blk[half : 2 * half, even] = S[even][:, :half].T
+    if P % 2 == 0:
+        blk[-1, odd] = S[odd, P // 2 - 1]
+    if not np.allclose(fold @ blk, S.T, rtol=0, atol=tol * np.abs(S).max()):
+        return None
+    return dense_as_sparse(fold).re, dense_as_sparse(blk).re
 
 
 def mass_matrix(K: int, weighted: bool = True) -> np.ndarray:
@@ -176,9 +224,9 @@ def sparse_const(mat) -> Cx:
     return Cx(part(np.real(data)))
 
 
-def colsum(x: Cx) -> Cx:
-    """Column sums."""
-    return Cx(ca.sum1(x.re), None if x.im is None else ca.sum1(x.im))
+def rowsum(x: Cx) -> Cx:
+    """Row sums (a column)."""
+    return Cx(ca.sum2(x.re), None if x.im is None else ca.sum2(x.im))
 
 
 def dense_as_sparse(mat) -> Cx:
@@ -189,12 +237,24 @@ def dense_as_sparse(mat) -> Cx:
 @cache
 def convolution_function(K: int) -> ca.Function:
     """c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1]: the product integration of p_n against
-    a piecewise-linear vartheta on every node at once (one mode; real parts)."""
+    a piecewise-linear vartheta on every node at once (one mode; real parts).  Written as
+    c[k] = sum_{j<k} (a[j] + b[j-1]) v[k-j] + b[k-1] v[0] (b[-1] = 0): one Toeplitz sweep,
+    half the multiply-adds of the two sums."""
     a, b, v = ca.SX.sym("a", K), ca.SX.sym("b", K), ca.SX.sym("v", K + 1)
+    ab = [a[0]] + [a[j] + b[j - 1] for j in range(1, K)]
     rows = [ca.SX(0)]
     for k in range(1, K + 1):
-        rows.append(sum(a[d] * v[k - d] + b[d] * v[k - d - 1] for d in range(k)))
+        rows.append(_pairwise_sum([b[k - 1] * v[0]] + [ab[j] * v[k - j] for j in range(k)]))
     return ca.Function("convolve", [a, b, v], [ca.vertcat(*rows)])
+
+
+def _pairwise_sum(terms: list):
+    """Sum as a balanced tree: independent partial sums the CPU overlaps (the C keeps CasADi's
+    order of operations, so a left fold would be one chain of dependent additions)."""
+    while len(terms) > 1:
+        pairs = [terms[i] + terms[i + 1] for i in range(0, len(terms) - 1, 2)]
+        terms = pairs + ([terms[-1]] if len(terms) % 2 else [])
+    return terms[0]
 
 
 def convolve(K: int, N: int, A: Cx, B: Cx, v: Cx) -> Cx:
