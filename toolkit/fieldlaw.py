@@ -18,7 +18,6 @@ from .network import Chain, angular_modes
 from .operators import (
     add_to_first_column,
     angular_dft,
-    rowsum,
     const,
     convolve,
     dense_as_sparse,
@@ -27,6 +26,7 @@ from .operators import (
     powers,
     psi_matrix,
     psi_numpy,
+    rowsum,
     sine_factors,
     sparse_const,
 )

@@ -87,7 +87,7 @@ def angular_dft(X: Cx, used: np.ndarray) -> Cx:
     multiply-adds of a complex product), then sparse +-1 maps to the modes asked for."""
     N = X.re.shape[1]
     CS, _, _ = half_spectrum(N)
-    H, S = N // 2 + 1, (N - 1) // 2
+    H = N // 2 + 1
     xh = ca.mtimes(X.re, CS)
     if X.im is None and len(used) == H and np.array_equal(used, np.arange(H)):
         n = X.re.shape[0]
