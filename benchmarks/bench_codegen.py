@@ -43,6 +43,7 @@ from toolkit.network import angular_modes, from_angular_modes, theta_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"law_us": 5.0, "step_us": 50.0, "naive_ratio": 100.0}
+LEVELS = ("-O1", "-O2", "-O3", "-O3 -march=native")  # strict flags plus these; -O3 is the default
 
 
 # ---------------------------------------------------------------------------- timing
@@ -292,19 +293,22 @@ def main(argv=None) -> dict:
             f"generated C: {gen.c_bytes / 1e6:.2f} MB, {gen.c_lines} lines, work {8 * gen.work['sz_w'] / 1e3:.0f} kB"
         )
         res["levels"] = {}
-        for opt in ("-O1", "-O2", "-O3"):
+        for opt in LEVELS:
             b = codegen.build(tmp / "step", opt=opt)
             us = run_bench(b, step_py, args, tmp)
             res["levels"][opt] = {"compile_s": b.compile_seconds, "step_us": us}
             print(f"  {opt}: compile {b.compile_seconds:6.2f} s, step {us:9.1f} us/call (bench)")
         step_c_us = res["levels"]["-O3"]["step_us"]
+        codegen.build(tmp / "step", opt="-O3")  # the library loaded below: the default build
         step_c = codegen.load(tmp / "step")
 
         lgen = codegen.generate(design, tmp / "law", opts.kernels, function="law")
-        lb = codegen.build(tmp / "law", opt="-O3")
+        law_native_us = run_bench(codegen.build(tmp / "law", opt=LEVELS[-1]), law_py, args[:-1], tmp)
+        lb = codegen.build(tmp / "law", opt="-O3")  # the library loaded below: the default build
         law_c_us = run_bench(lb, law_py, args[:-1], tmp)
         law_c = codegen.load(tmp / "law")
         res["law"] = {"c_bytes": lgen.c_bytes, "compile_s": lb.compile_seconds, "us": law_c_us}
+        res["law"]["native_us"] = law_native_us
         print(
             f"control law alone: {lgen.c_bytes / 1e6:.2f} MB, compile {lb.compile_seconds:.2f} s, {law_c_us:.1f} us/call"
         )
@@ -419,7 +423,7 @@ def main(argv=None) -> dict:
 def markdown(res: dict) -> str:
     """The numbers of one run as Markdown tables (docs/codegen.md includes them verbatim)."""
     us, lv, law, ratios = res["us"], res["levels"], res["law"], res["ratios"]
-    levels = ("-O1", "-O2", "-O3")
+    levels = LEVELS
     compile_cells = " | ".join(f"{lv[o]['compile_s']:.2f} s" for o in levels)
     step_cells = " | ".join(f"{lv[o]['step_us']:.1f}" for o in levels)
     step_us = lv["-O3"]["step_us"]
@@ -429,19 +433,20 @@ def markdown(res: dict) -> str:
         f"Design `{res['design']}` ({res['grid']}), {res['kernels']} kernels; "
         + "`python benchmarks/bench_codegen.py --markdown docs/codegen.md`.",
         "",
-        "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 |",
-        "|---|---|---|---|---|---|---|",
+        "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 | -O3 -march=native |",
+        "|---|---|---|---|---|---|---|---|",
         f"| `controller_step` | {res['c_bytes'] / 1e6:.2f} MB | {res['c_lines']} | {8 * res['sz_w'] / 1e3:.0f} kB"
         + f" | {compile_cells} |",
-        f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s |",
+        f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s | |",
         "",
         f"Largest constant array in the C: {res['largest_constant']['entries']} entries "
         + f"(max(M, N, K+1)^2 = {res['largest_constant']['bound']}; one gamma_(j,m,l) array of (equ-disU) "
         + f"would have {res['largest_constant']['gamma_jml']}).",
         "",
-        "| full step, compiled C (`bench`) | -O1 | -O2 | -O3 |",
-        "|---|---|---|---|",
-        f"| us per step | {step_cells} |",
+        "| compiled C (`bench`), us per call | -O1 | -O2 | -O3 | -O3 -march=native |",
+        "|---|---|---|---|---|",
+        f"| full step | {step_cells} |",
+        f"| control law alone | | | {law['us']:.1f} | {law['native_us']:.1f} |",
         "",
         "| variant | us per call | / C step |",
         "|---|---|---|",

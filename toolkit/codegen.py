@@ -508,7 +508,7 @@ def build(out_dir, cc: str | None = None, opt: str = DEFAULT_OPT, force: bool = 
 
     with contextlib.suppress(FileNotFoundError):
         (out_dir / BUILD_STAMP).unlink()
-    flags = [*STRICT_FLAGS, opt]
+    flags = [*STRICT_FLAGS, *shlex.split(opt)]  # opt may be several flags: "-O3 -march=native"
     log: list[str] = []
     tmp = {p: out_dir / f".{path.name}.tmp" for p, path in outs.items()}
     obj, so, lib, bench = (tmp[p] for p in _BUILD_OUTPUTS)

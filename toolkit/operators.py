@@ -20,6 +20,7 @@ __all__ = [
     "idft_matrix",
     "half_spectrum",
     "angular_dft",
+    "real_dft_factors",
     "sine_factors",
     "mass_matrix",
     "powers",
@@ -68,6 +69,75 @@ def half_spectrum(N: int):
     return dense_as_sparse(cs).re, keep_re, keep_im
 
 
+def _complex_dft_factors(L: int) -> list[np.ndarray]:
+    """F_L = G_r ... G_1 (column convention, F_L[k, m] = exp(-2 pi j m k / L)) by mixed-radix
+    decimation in time: L = p q, p the smallest prime factor; each G has p or q entries per row."""
+    p = next((d for d in range(2, int(np.sqrt(L)) + 1) if L % d == 0), L)
+    m, k = np.arange(L), np.arange(L)
+    if p == L:
+        return [np.exp(-2j * np.pi * np.outer(k, m) / L)]
+    q = L // p
+    G1 = np.zeros((L, L), dtype=complex)  # Y[m2 p + k1] = W_L^(m2 k1) sum_m1 W_p^(m1 k1) z[q m1 + m2]
+    for m2 in range(q):
+        for k1 in range(p):
+            for m1 in range(p):
+                G1[m2 * p + k1, q * m1 + m2] = np.exp(-2j * np.pi * (m2 * k1 / L + m1 * k1 / p))
+    inner = _complex_dft_factors(q)  # for each k1 a q-point DFT over m2, output Z[k1 + p k2]
+    P_in = np.zeros((L, L))
+    P_out = np.zeros((L, L))
+    for k1 in range(p):
+        for j in range(q):
+            P_in[k1 * q + j, j * p + k1] = 1.0
+            P_out[k1 + p * j, k1 * q + j] = 1.0
+    stages = [np.kron(np.eye(p), H) for H in inner]
+    stages[0] = stages[0] @ P_in
+    stages[-1] = P_out @ stages[-1]
+    return [G1, *stages]
+
+
+def _real_form(G: np.ndarray) -> np.ndarray:
+    return np.block([[G.real, -G.imag], [G.imag, G.real]])
+
+
+@cache
+def real_dft_factors(N: int) -> tuple:
+    """Sparse factors with data @ f_1 @ ... @ f_r = data @ CS (`half_spectrum`): the N real samples
+    packed as N/2 complex ones, a mixed-radix FFT of length N/2, and the split into the half
+    spectrum (about half the multiply-adds of CS for N = 50).  Verified against CS; (CS,) when N
+    is odd or the factors would not save work."""
+    CS = half_spectrum(N)[0]
+    cs = np.asarray(ca.DM(CS))
+    if N % 2 or N < 8:
+        return (CS,)
+    L, H, S = N // 2, N // 2 + 1, (N - 1) // 2
+    pack = np.zeros((2 * L, N))
+    pack[np.arange(L), 2 * np.arange(L)] = 1.0  # Re z_m = x_2m
+    pack[L + np.arange(L), 2 * np.arange(L) + 1] = 1.0  # Im z_m = x_2m+1
+    stages = [_real_form(G) for G in _complex_dft_factors(L)]
+    stages[0] = stages[0] @ pack
+    scale = dft_matrix(N)[:H, 0]  # c_n = scale_n X_n (1/N and the grid's phase)
+    Q = np.zeros((N, 2 * L))
+    for n in range(H):
+        w = np.exp(-2j * np.pi * n / N)
+        a, b = scale[n] * (0.5 + w / 2j), scale[n] * (0.5 - w / 2j)  # c_n = a Z_n + b conj Z_r
+        i, r = n % L, (L - n) % L
+        cols = [i, L + i, r, L + r]  # i = r for n = 0 and n = L: accumulate
+        np.add.at(Q[n], cols, [a.real, -a.imag, b.real, b.imag])
+        if 1 <= n <= S:
+            np.add.at(Q[H + n - 1], cols, [a.imag, a.real, b.imag, -b.real])
+    mats = [*stages, Q]
+    for k, A in enumerate(mats):
+        A[np.abs(A) < 1e-15 * np.abs(A).max()] = 0.0
+    total = mats[0]
+    for A in mats[1:]:
+        total = A @ total
+    exact = np.allclose(total, cs.T, rtol=0, atol=1e-13 * np.abs(cs).max())
+    dense_rows = all(np.all(np.any(A != 0, axis=1)) for A in mats)  # no structurally zero output
+    if not (exact and dense_rows) or sum(np.count_nonzero(A) for A in mats) >= np.count_nonzero(cs):
+        return (CS,)
+    return tuple(dense_as_sparse(A.T).re for A in mats)
+
+
 @cache
 def _full_spectrum_maps(N: int):
     """Sparse maps from [Xh | Yh] (n x 2N, the half spectra of two real signals x, y as `data @ CS`
@@ -86,9 +156,8 @@ def angular_dft(X: Cx, used: np.ndarray) -> Cx:
     dense-times-sparse product per real part with the half-spectrum constant (half the
     multiply-adds of a complex product), then sparse +-1 maps to the modes asked for."""
     N = X.re.shape[1]
-    CS, _, _ = half_spectrum(N)
     H = N // 2 + 1
-    xh = ca.mtimes(X.re, CS)
+    xh = _times_all(X.re, real_dft_factors(N))
     if X.im is None and len(used) == H and np.array_equal(used, np.arange(H)):
         n = X.re.shape[0]
         zero = ca.DM(n, 1)  # structurally zero Im of mode 0 (and of N/2 for even N)
@@ -96,13 +165,19 @@ def angular_dft(X: Cx, used: np.ndarray) -> Cx:
         return Cx(xh[:, :H], im)
     if X.im is None:
         X = Cx(X.re, ca.DM(*X.re.shape))
-    both = ca.horzcat(xh, ca.mtimes(X.im, CS))
+    both = ca.horzcat(xh, _times_all(X.im, real_dft_factors(N)))
     P_re, P_im = _full_spectrum_maps(N)
     re, im = ca.mtimes(both, P_re), ca.mtimes(both, P_im)
     if len(used) == N:
         return Cx(re, im)
     cols = used.tolist()
     return Cx(re[:, cols], im[:, cols])
+
+
+def _times_all(x, factors):
+    for f in factors:
+        x = ca.mtimes(x, f)
+    return x
 
 
 def sine_factors(S: np.ndarray, tol: float = 1e-12) -> tuple[ca.DM, ca.DM] | None:

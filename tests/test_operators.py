@@ -1,0 +1,90 @@
+"""The discrete operators behind the fast controller graph, each against an independent numpy path:
+the factored real DFT against numpy's FFT, the folded sine projector against the dense one, and the
+one-sweep convolution against the two sums it replaces."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from toolkit.cx import Cx
+from toolkit.network import to_angular_modes
+from toolkit.operators import (
+    angular_dft,
+    convolution_function,
+    half_spectrum,
+    real_dft_factors,
+    sine_factors,
+)
+
+RNG = np.random.default_rng(7)
+
+
+def _apply(factors, x):
+    for f in factors:
+        x = x @ np.asarray(ca.DM(f))
+    return x
+
+
+def _half_spectrum_reference(x):
+    """[Re c_0..c_N/2, Im c_1..c_(N-1)/2] from numpy's FFT (network.to_angular_modes)."""
+    N = x.shape[1]
+    c = to_angular_modes(x, axis=1)
+    return np.hstack([c[:, : N // 2 + 1].real, c[:, 1 : 1 + (N - 1) // 2].imag])
+
+
+@pytest.mark.parametrize("N", [8, 12, 13, 24, 30, 36, 49, 50, 64])
+def test_factored_real_dft_is_the_fft(N):
+    x = RNG.standard_normal((5, N))
+    ref = _half_spectrum_reference(x)
+    assert np.abs(_apply(real_dft_factors(N), x) - ref).max() <= 1e-14 * np.abs(x).sum(axis=1).max()
+    assert np.abs(_apply([half_spectrum(N)[0]], x) - ref).max() <= 1e-14 * np.abs(x).sum(axis=1).max()
+
+
+@pytest.mark.parametrize("N", [24, 36, 50, 64])
+def test_factored_real_dft_saves_work(N):
+    factors = real_dft_factors(N)
+    dense = half_spectrum(N)[0].nnz()
+    assert len(factors) > 1
+    assert sum(f.nnz() for f in factors) < 0.7 * dense
+    for f in factors:  # no structurally zero output column: CasADi keeps the vectorisable kernel
+        assert np.all(np.diff(np.asarray(f.sparsity().colind())) > 0)
+
+
+@pytest.mark.parametrize("N", [13, 50])
+@pytest.mark.parametrize("complex_input", [False, True])
+def test_angular_dft_matches_numpy(N, complex_input):
+    x = RNG.standard_normal((4, N)) + (1j * RNG.standard_normal((4, N)) if complex_input else 0)
+    re, im = ca.MX.sym("re", 4, N), ca.MX.sym("im", 4, N)
+    used = np.arange(N) if complex_input else np.arange(N // 2 + 1)
+    out = angular_dft(Cx(re, im if complex_input else None), used)
+    f = ca.Function("f", [re, im], [ca.densify(out.re), ca.densify(out.im)])
+    got = [np.asarray(v) for v in f(x.real, x.imag)]
+    ref = to_angular_modes(x, axis=1)[:, used]
+    assert np.abs(got[0] + 1j * got[1] - ref).max() <= 1e-14 * np.abs(x).sum(axis=1).max()
+
+
+@pytest.mark.parametrize("M", [9, 10, 51])
+@pytest.mark.parametrize("terms", [None, "more"])
+def test_folded_sine_projector(M, terms):
+    m = M - 2
+    I = m if terms is None else 2 * m + 3  # the continuum series has more terms than rings
+    q = np.arange(1, M - 1) / (M - 1)
+    S = 2.0 / (M - 1) * np.sin(np.pi * np.outer(np.arange(1, I + 1), q))
+    fold, blk = sine_factors(S)
+    x = RNG.standard_normal((3, m))
+    assert np.abs(_apply([fold, blk], x) - x @ S.T).max() <= 1e-13 * np.abs(x).sum(axis=1).max()
+    assert fold.nnz() + blk.nnz() <= S.size / 2 + I + 2 * m  # half the work, plus the fold
+
+
+def test_sine_factors_refuse_a_matrix_without_the_symmetry():
+    assert sine_factors(RNG.standard_normal((6, 7))) is None
+
+
+@pytest.mark.parametrize("K", [1, 2, 7, 20])
+def test_convolution_sweep_equals_the_two_sums(K):
+    a, b, v = RNG.standard_normal(K), RNG.standard_normal(K), RNG.standard_normal(K + 1)
+    ref = np.array([sum(a[d] * v[k - d] + b[d] * v[k - d - 1] for d in range(k)) for k in range(K + 1)])
+    got = np.asarray(convolution_function(K)(a, b, v)).ravel()
+    assert np.abs(got - ref).max() <= 1e-14 * (np.abs(a).sum() + np.abs(b).sum()) * np.abs(v).max()
