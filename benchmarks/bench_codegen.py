@@ -312,12 +312,30 @@ def main(argv=None) -> dict:
         print(
             f"control law alone: {lgen.c_bytes / 1e6:.2f} MB, compile {lb.compile_seconds:.2f} s, {law_c_us:.1f} us/call"
         )
+        fixed_py = codegen.controller_function(design, opts.kernels, "law_fixed")
+        fgen = codegen.generate(design, tmp / "fixed", opts.kernels, function="law_fixed")
+        fixed_native_us = run_bench(codegen.build(tmp / "fixed", opt=LEVELS[-1]), fixed_py, args[:-2], tmp)
+        fb = codegen.build(tmp / "fixed", opt="-O3")
+        fixed_us = run_bench(fb, fixed_py, args[:-2], tmp)
+        res["law_fixed"] = {
+            "c_bytes": fgen.c_bytes,
+            "compile_s": fb.compile_seconds,
+            "us": fixed_us,
+            "native_us": fixed_native_us,
+            "dhat": design.delay.initial_estimate,
+        }
+        res["census"]["law_fixed"] = census(fixed_py)
+        print(
+            f"control law, kernels fixed at Dh = {design.delay.initial_estimate:g}: {fgen.c_bytes / 1e6:.2f} MB, "
+            f"compile {fb.compile_seconds:.2f} s, {fixed_us:.1f} us/call"
+        )
 
         # ---- called from Python
         dm_args = [ca.DM(a) for a in args]
         t = {
             "C step, bench": step_c_us * 1e-6,
             "C law, bench": law_c_us * 1e-6,
+            "C law with fixed kernels, bench": fixed_us * 1e-6,
             "C step, Python buffer()": best_time(Bound(step_c, args)),
             "C step, Python plain call": best_time(lambda: step_c(*args)),
             "C step, Python call with DM": best_time(lambda: step_c(*dm_args)),
@@ -379,6 +397,7 @@ def main(argv=None) -> dict:
     ratios = {
         "naive / C step": nv_t / t["C step, bench"],
         "naive / C law": nv_t / t["C law, bench"],
+        "naive / C law with fixed kernels": nv_t / t["C law with fixed kernels, bench"],
         "MX buffer / C step": t["MX step, Python buffer()"] / t["C step, bench"],
         "MX plain / C step": t["MX step, Python plain call"] / t["C step, bench"],
     }
@@ -395,6 +414,7 @@ def main(argv=None) -> dict:
     print(f"C vs Python, {opts.errors} random inputs: max relative error {worst:.3g}")
     met = {
         f"control law <= {TARGETS['law_us']:g} us": law_c_us <= TARGETS["law_us"],
+        f"control law, fixed kernels <= {TARGETS['law_us']:g} us": fixed_us <= TARGETS["law_us"],
         f"full step <= {TARGETS['step_us']:g} us": step_c_us <= TARGETS["step_us"],
         f">= {TARGETS['naive_ratio']:g}x faster than naive (C law)": ratios["naive / C law"]
         >= TARGETS["naive_ratio"],
@@ -402,7 +422,7 @@ def main(argv=None) -> dict:
         >= TARGETS["naive_ratio"],
     }
     res["targets"] = met
-    for which, us_c in (("step", step_c_us), ("law", law_c_us)):
+    for which, us_c in (("step", step_c_us), ("law", law_c_us), ("law_fixed", fixed_us)):
         c = res["census"][which]
         c["gmac_per_s"] = c["macs"] / (us_c * 1e-6) / 1e9
         top = ", ".join(f"{k} x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
@@ -438,6 +458,8 @@ def markdown(res: dict) -> str:
         f"| `controller_step` | {res['c_bytes'] / 1e6:.2f} MB | {res['c_lines']} | {8 * res['sz_w'] / 1e3:.0f} kB"
         + f" | {compile_cells} |",
         f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s | |",
+        f"| `control_law_fixed` | {res['law_fixed']['c_bytes'] / 1e6:.2f} MB | | | | | "
+        + f"{res['law_fixed']['compile_s']:.2f} s | |",
         "",
         f"Largest constant array in the C: {res['largest_constant']['entries']} entries "
         + f"(max(M, N, K+1)^2 = {res['largest_constant']['bound']}; one gamma_(j,m,l) array of (equ-disU) "
@@ -447,6 +469,8 @@ def markdown(res: dict) -> str:
         "|---|---|---|---|---|",
         f"| full step | {step_cells} |",
         f"| control law alone | | | {law['us']:.1f} | {law['native_us']:.1f} |",
+        f"| control law, kernels fixed at Dh = {res['law_fixed']['dhat']:g} | | | {res['law_fixed']['us']:.1f} "
+        + f"| {res['law_fixed']['native_us']:.1f} |",
         "",
         "| variant | us per call | / C step |",
         "|---|---|---|",
@@ -461,7 +485,7 @@ def markdown(res: dict) -> str:
         + "| rate at the C time | sub-Function calls |",
         "|---|---|---|---|---|",
     ]
-    for which in ("step", "law"):
+    for which in ("step", "law", "law_fixed"):
         c = res["census"][which]
         top = "; ".join(f"`{k}` x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
         calls = ", ".join(f"`{k}` x{v}" for k, v in c["calls"].items())
@@ -474,6 +498,8 @@ def markdown(res: dict) -> str:
         "| target (issue 5) | measured | |",
         "|---|---|---|",
         f"| control law <= {TARGETS['law_us']:g} us | {law['us']:.1f} us | {_met(law['us'] <= TARGETS['law_us'])} |",
+        f"| control law with fixed kernels (known delay) <= {TARGETS['law_us']:g} us | "
+        + f"{res['law_fixed']['us']:.1f} us | {_met(res['law_fixed']['us'] <= TARGETS['law_us'])} |",
         f"| full step <= {TARGETS['step_us']:g} us | {step_us:.1f} us | {_met(step_us <= TARGETS['step_us'])} |",
         f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C law (like for like: both compute U) "
         + f"| {ratios['naive / C law']:.1f}x | {_met(ratios['naive / C law'] >= TARGETS['naive_ratio'])} |",

@@ -232,6 +232,29 @@ def test_control_law_alone_compiled(tiny, tmp_path):
             np.testing.assert_allclose(x, y, rtol=1e-13, atol=1e-13 * np.max(np.abs(x)))
 
 
+@needs_cc
+@pytest.mark.parametrize("which", ["tiny", "paper"])
+def test_fixed_gain_law_compiled(which, tiny, designs, tmp_path):
+    """control_law_fixed compiled = Python, and = control_law at dhat = delay.initial_estimate."""
+    design = tiny if which == "tiny" else designs["paper"]
+    ctrl = codegen._controller(design, "network")
+    codegen.generate(design, tmp_path / "fixed", function="law_fixed")
+    codegen.build(tmp_path / "fixed", opt="-O1")
+    fixed_c = Bound(codegen.load(tmp_path / "fixed"))
+    fixed_py = Bound(codegen.controller_function(design, function="law_fixed"))
+    law_py = Bound(codegen.controller_function(design, function="law"))
+    assert fixed_c.fn.name() == "control_law_fixed"
+    assert fixed_c.fn.name_in() == fixed_py.fn.name_in() == law_py.fn.name_in()[:7]
+    dl = design.delay
+    dfrac = (dl.initial_estimate - dl.lower) / (dl.upper - dl.lower)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        args = random_inputs(design, ctrl, rng, 0.3, rng.uniform(-2, 2), (dfrac, dfrac), 0.5, law=True)
+        a = fixed_py(args[:-1])
+        assert max(relative_errors(a, fixed_c(args[:-1]), fixed_c.fn.name_out()).values()) <= TOL
+        assert max(relative_errors(law_py(args), a, fixed_c.fn.name_out()).values()) <= 1e-12
+
+
 # ---------------------------------------------------------------------------- bench program
 
 

@@ -300,3 +300,24 @@ def test_tau_is_the_parseval_sum(name):
             n = angular_modes(d.grid.N)
             mirror = [int(np.flatnonzero(n == -m)[0]) if -m in n else j for j, m in enumerate(n)]
             assert np.allclose(h[:, mirror], np.conj(h), atol=1e-12 * np.max(np.abs(h)))
+
+
+@pytest.mark.parametrize("name", ["paper", "complex-spiral"])
+@pytest.mark.parametrize("kernels", ["network", "continuum"])
+def test_fixed_gain_law_equals_the_law_at_that_estimate(name, kernels):
+    """The law with its kernels computed once (known delay) = the law recomputing them, at two
+    estimates; an estimate outside [D_lo, D_hi] is refused."""
+    from toolkit import codegen
+
+    design = load_design(ROOT / "designs" / f"{name}.toml")
+    ctrl = Controller(design, kernels)
+    args = [np.asarray(a) for a in codegen.example_inputs(design, kernels, "law")]
+    dl = design.delay
+    for dh in (dl.initial_estimate, 0.3 * dl.lower + 0.7 * dl.upper):
+        args[-1] = np.array([dh, dh])
+        ref = [np.asarray(v) for v in ctrl.law_function(*args)]
+        got = [np.asarray(v) for v in ctrl.law_fixed_function(dh)(*args[:-1])]
+        for a, b in zip(ref, got):
+            assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(a)), 1e-300)
+    with pytest.raises(ValueError, match="delay.lower"):
+        ctrl.law_fixed_function(dl.upper * 1.01)

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from toolkit.cx import Cx
-from toolkit.network import to_angular_modes
+from toolkit.network import from_angular_modes, to_angular_modes
 from toolkit.operators import (
     angular_dft,
+    angular_idft,
     convolution_function,
     half_spectrum,
     real_dft_factors,
@@ -88,3 +89,18 @@ def test_convolution_sweep_equals_the_two_sums(K):
     ref = np.array([sum(a[d] * v[k - d] + b[d] * v[k - d - 1] for d in range(k)) for k in range(K + 1)])
     got = np.asarray(convolution_function(K)(a, b, v)).ravel()
     assert np.abs(got - ref).max() <= 1e-14 * (np.abs(a).sum() + np.abs(b).sum()) * np.abs(v).max()
+
+
+@pytest.mark.parametrize("N", [7, 13, 24, 50])
+@pytest.mark.parametrize("real_signal", [False, True])
+def test_angular_idft_inverts_numpy(N, real_signal):
+    """angular_idft (transposed FFT factors) against numpy's inverse FFT."""
+    v = RNG.standard_normal((3, N)) + (0 if real_signal else 1j * RNG.standard_normal((3, N)))
+    c = to_angular_modes(v, axis=1)
+    cols = N // 2 + 1 if real_signal else N
+    re, im = ca.MX.sym("re", 3, cols), ca.MX.sym("im", 3, cols)
+    out = angular_idft(Cx(re, im), N, real_signal)
+    f = ca.Function("f", [re, im], [out.re, out.im if out.im is not None else ca.DM.zeros(3, N)])
+    a, b = (np.asarray(t) for t in f(c.real[:, :cols], c.imag[:, :cols]))
+    ref = from_angular_modes(c, axis=1)
+    assert np.abs(a + 1j * b - ref).max() <= 1e-14 * np.abs(c).sum(axis=1).max() * N

@@ -42,7 +42,8 @@ def _size(nbytes: int) -> str:
     type=click.Choice(sorted(FUNCTIONS)),
     default="step",
     show_default=True,
-    help="step: control law and update law (controller_step); law: the control law alone (control_law).",
+    help="step: control law and update law (controller_step); law: the control law alone "
+    "(control_law); law_fixed: the control law with kernels at delay.initial_estimate (control_law_fixed).",
 )
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
 @click.option(

@@ -63,7 +63,12 @@ __all__ = [
 ]
 
 #: What can be generated: the full step (default) or the control law alone.
-FUNCTIONS = {"step": "controller_step", "law": "control_law"}
+FUNCTIONS = {"step": "controller_step", "law": "control_law", "law_fixed": "control_law_fixed"}
+_WHAT = {
+    "step": "controller step (control law and update law)",
+    "law": "control law",
+    "law_fixed": "control law with its kernels fixed at the design's initial delay estimate (known delay)",
+}
 #: The flags every build uses (the issue's acceptance flags); the optimisation level is separate.
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 DEFAULT_OPT = "-O3"
@@ -166,10 +171,13 @@ def _function_name(function: str) -> str:
 
 
 def controller_function(design: Design, kernels: str = "network", function: str = "step") -> ca.Function:
-    """The uncompiled CasADi Function `controller_step` (or `control_law` for function="law"),
-    with the same name and signature as the compiled library."""
+    """The uncompiled CasADi Function `controller_step` (`control_law` for function="law",
+    `control_law_fixed` for "law_fixed": kernels at delay.initial_estimate), with the same name and
+    signature as the compiled library."""
     _function_name(function)
     c = _controller(design, kernels)
+    if function == "law_fixed":
+        return c.law_fixed_function()
     return c.step_function if function == "step" else c.law_function
 
 
@@ -328,6 +336,8 @@ def example_inputs(design: Design, kernels: str = "network", function: str = "st
     vz = c.actuator_modes(scale * rng.standard_normal((K, N)))
     dhat = np.full(2, design.delay.initial_estimate)
     args = [x, y, z, vu.real, vu.imag, vz.real, vz.imag, dhat]
+    if function == "law_fixed":
+        args.pop()
     if function == "step":
         args.append(np.array(design.simulation.sample_time))
     return [ca.DM(a) for a in args]
@@ -378,7 +388,7 @@ def generate(
         ]
         context = dict(
             fname=fname,
-            what="controller step (control law and update law)" if function == "step" else "control law",
+            what=_WHAT[function],
             toolkit_version=parts["toolkit_version"],
             casadi_version=parts["casadi_version"],
             design_name=design.name,

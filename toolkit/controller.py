@@ -35,7 +35,7 @@ from .cx import Cx
 from .design import Design
 from .fieldlaw import KERNEL_FAMILIES, FieldLaw
 from .network import theta_grid, to_angular_modes
-from .operators import const, idft_matrix
+from .operators import angular_idft
 
 __all__ = ["KERNEL_FAMILIES", "Controller", "FieldLaw", "NumericalOverflow", "StepOutput", "projection"]
 
@@ -94,17 +94,26 @@ class Controller:
     def _positions(self, x, y, z) -> dict:
         return {"u": Cx(x, y), "z": Cx(z)}
 
+    def _leader_values(self, law: FieldLaw, Phi: Cx) -> tuple[Cx, Cx]:
+        """All N modes of Phi, and U at the leaders: vartheta(1) = w_M U."""
+        U = angular_idft(Phi, law.N, law.real_field) * (1.0 / complex(law.weights[-1]))
+        return law.full_spectrum(Phi), U
+
+    @staticmethod
+    def _used_columns(law: FieldLaw, th: Cx) -> Cx:
+        """A real field reads modes n = 0..N/2 of its actuator state."""
+        if law.Nm == law.N:
+            return th
+        cols = law.used_modes.tolist()
+        return Cx(th.re[:, cols], th.im[:, cols])
+
     def _field_outputs(self, name: str, u: Cx, th: Cx, dhat, update: bool) -> dict:
         law = self.laws[name]
-        N = self.design.grid.N
         arrays = law.kernel_arrays(dhat)
         phi = law.phi(u)
-        if law.Nm < N:  # a real field reads modes n = 0..N/2 of its actuator state
-            cols = law.used_modes.tolist()
-            th = Cx(th.re[:, cols], th.im[:, cols])
+        th = self._used_columns(law, th)
         Phi = law.control_law(arrays, dhat, phi, th)
-        Phi_all = law.full_spectrum(Phi)
-        U = (Phi_all @ const(idft_matrix(N).T)) * (1.0 / complex(law.weights[-1]))
+        Phi_all, U = self._leader_values(law, Phi)
         out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
             full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
@@ -171,6 +180,39 @@ class Controller:
             ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat"],
             ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
         )
+
+    def law_fixed_function(self, dhat: float | None = None) -> ca.Function:
+        """control_law_fixed(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im) -> U and Phi: the control
+        law with its kernels computed once, at dhat (default: the design's initial estimate), for
+        operation with a known delay (Dh constant).  Same outputs as `law_function` at that Dh."""
+        dh = float(self.design.delay.initial_estimate if dhat is None else dhat)
+        cache = self.__dict__.setdefault("_fixed_fns", {})
+        if dh in cache:
+            return cache[dh]
+        lo, hi = self.design.delay.lower, self.design.delay.upper
+        if not lo <= dh <= hi:
+            raise ValueError(f"dhat = {dh} is outside [delay.lower, delay.upper] = [{lo}, {hi}]")
+        kf = self.kernel_function
+        vals = {k: np.asarray(v) for k, v in kf.call({"dhat": ca.DM([dh, dh])}).items()}
+        x, y, z, a, b, c, d, _, _ = self._inputs()
+        pos, th = self._positions(x, y, z), {"u": Cx(a, b), "z": Cx(c, d)}
+        outs = {}
+        for name, law in self.laws.items():
+            arrays = {k: vals[f"{k}_{name}_re"] + 1j * vals[f"{k}_{name}_im"] for k in ("A", "B", "G1")}
+            arrays["F"] = vals[f"F_{name}"]
+            gains = law.fixed_gains(arrays, dh)
+            Phi = law.control_law_fixed(gains, pos[name], self._used_columns(law, th[name]))
+            outs[name] = self._leader_values(law, Phi)
+        (Pu, Uu), (Pz, Uz) = outs["u"], outs["z"]
+        fn = ca.Function(
+            "control_law_fixed",
+            [x, y, z, a, b, c, d],
+            [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts()],
+            ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im"],
+            ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
+        )
+        cache[dh] = fn
+        return fn
 
     def field_function(self, name: str) -> ca.Function:
         """Per-field diagnostics: (pos_re, pos_im, vt_re, vt_im, dhat) -> Phi, h, P1 (form A), P1 (form B), tau."""

@@ -18,6 +18,7 @@ from .network import Chain, angular_modes
 from .operators import (
     add_to_first_column,
     angular_dft,
+    colsum,
     const,
     convolve,
     dense_as_sparse,
@@ -253,6 +254,27 @@ class FieldLaw:
         """S^T as two sparse factors (operators.sine_factors), or S^T dense if S lacks the symmetry."""
         f = sine_factors(self.projector)
         return f if f is not None else (ca.DM(self.projector.T),)
+
+    def fixed_gains(self, arrays: dict, dhat: float) -> dict:
+        """The control law at a fixed Dh as numbers (numpy): Phi_n = cg_n DFT_n(G1w^T (u - ubar))
+        + sum_k W[k, n] vartheta_n(tau_k), the implicit law (equ-controller) solved once.
+        arrays: `kernel_arrays` evaluated at dhat (numpy, complex)."""
+        K = self.K
+        A, B, F, G1 = (np.asarray(arrays[k], dtype=complex) for k in ("A", "B", "F", "G1"))
+        den = 1.0 - A[:, 0] * dhat
+        W = np.zeros((K, self.Nm), dtype=complex)
+        for k in range(K):  # vartheta(tau_k) meets A at lag K - k (k >= 1) and B at lag K - 1 - k
+            W[k] = dhat * (B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)) / den
+        G1w = np.zeros(self.M, dtype=complex)  # zero on the leader rings: u enters uncut (no copy)
+        G1w[1:-1] = G1.ravel() * self.weights[1:-1]
+        return {"G1w": G1w, "offset": G1w @ self.formation, "cg": F[:, K] / den, "W": W}
+
+    def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx) -> Cx:
+        """Phi_n (1 x Nm) from `fixed_gains`: the same law as `control_law` with every
+        Dh-dependent array a constant (about 1 % of its operations)."""
+        g = const(gains["G1w"]).T() @ u - const(gains["offset"]).T()
+        gamma_term = angular_dft(g, self.used_modes) * const(gains["cg"]).T()
+        return gamma_term + colsum(const(gains["W"]) * theta_hat)
 
     def modal_phi(self, phi: Cx) -> Cx:
         """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product

@@ -20,6 +20,7 @@ __all__ = [
     "idft_matrix",
     "half_spectrum",
     "angular_dft",
+    "angular_idft",
     "real_dft_factors",
     "sine_factors",
     "mass_matrix",
@@ -29,6 +30,7 @@ __all__ = [
     "const",
     "sparse_const",
     "dense_as_sparse",
+    "colsum",
     "rowsum",
     "convolution_function",
     "convolve",
@@ -174,6 +176,55 @@ def angular_dft(X: Cx, used: np.ndarray) -> Cx:
     return Cx(re[:, cols], im[:, cols])
 
 
+@cache
+def _inverse_factors(N: int) -> tuple:
+    """v = half @ g_1 @ ... @ g_r: a real signal from its half spectrum (the layout of CS), by the
+    transposed factors of `real_dft_factors` with the weights N (n = 0, N/2) and 2N folded in."""
+    H, S = N // 2 + 1, (N - 1) // 2
+    w = np.full(H + S, 2.0 * N)
+    w[0] = N
+    if N % 2 == 0:
+        w[H - 1] = N
+    mats = [np.asarray(ca.DM(f)).T for f in reversed(real_dft_factors(N))]
+    mats[0] = w[:, None] * mats[0]
+    return tuple(dense_as_sparse(m).re for m in mats)
+
+
+@cache
+def _complex_split(N: int):
+    """[Re Phi | Im Phi] (1 x 2N, all N modes) @ P = [half spectrum of a | half spectrum of b]
+    for Phi the spectrum of a + j b (a, b real): A_n = (Phi_n + conj Phi_-n)/2,
+    B_n = (Phi_n - conj Phi_-n)/(2j)."""
+    H, S = N // 2 + 1, (N - 1) // 2
+    P = np.zeros((2 * N, 2 * (H + S)))
+    neg = lambda n: (N - n) % N
+    for n in range(H):
+        for src, sign in ((n, 1.0), (neg(n), 1.0)):
+            P[src, n] += 0.5  # Re A_n
+            P[N + src, H + S + n] += 0.5  # Re B_n
+        if 1 <= n <= S:
+            P[N + n, H + n - 1] += 0.5  # Im A_n = (Im Phi_n - Im Phi_-n)/2
+            P[N + neg(n), H + n - 1] -= 0.5
+            P[n, 2 * H + S + n - 1] -= 0.5  # Im B_n = -(Re Phi_n - Re Phi_-n)/2
+            P[neg(n), 2 * H + S + n - 1] += 0.5
+    return dense_as_sparse(P).re
+
+
+def angular_idft(X: Cx, N: int, real_signal: bool) -> Cx:
+    """v_j = sum_n X_n exp(j n theta_j) for every row, the inverse of `angular_dft`.  X holds all
+    N modes (FFT order), or, for a real signal, the modes 0..N/2 (the others are their
+    conjugates) and the result is real.  By the transposed FFT factors: no dense N x N product."""
+    H, S = N // 2 + 1, (N - 1) // 2
+    inv = _inverse_factors(N)
+    n = X.re.shape[0]
+    im = X.im if X.im is not None else ca.DM.zeros(n, X.re.shape[1])
+    if real_signal:
+        half = ca.densify(ca.horzcat(X.re, im[:, 1 : 1 + S]))  # [Re X_0..X_N/2, Im X_1..X_S]
+        return Cx(_times_all(half, inv))
+    both = ca.densify(ca.horzcat(X.re, im)) @ _complex_split(N)  # half spectra of Re v, Im v
+    return Cx(_times_all(both[:, : H + S], inv), _times_all(both[:, H + S :], inv))
+
+
 def _times_all(x, factors):
     for f in factors:
         x = ca.mtimes(x, f)
@@ -297,6 +348,11 @@ def sparse_const(mat) -> Cx:
     if np.iscomplexobj(data) and np.any(data.imag != 0):
         return Cx(part(data.real), part(data.imag))
     return Cx(part(np.real(data)))
+
+
+def colsum(x: Cx) -> Cx:
+    """Column sums (a row)."""
+    return Cx(ca.sum1(x.re), None if x.im is None else ca.sum1(x.im))
 
 
 def rowsum(x: Cx) -> Cx:
