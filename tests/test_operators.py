@@ -9,15 +9,9 @@ import numpy as np
 import pytest
 
 from toolkit.cx import Cx
+from toolkit.fourier import angular_dft, angular_idft, half_spectrum, real_dft_factors
 from toolkit.network import from_angular_modes, to_angular_modes
-from toolkit.operators import (
-    angular_dft,
-    angular_idft,
-    convolution_function,
-    half_spectrum,
-    real_dft_factors,
-    sine_factors,
-)
+from toolkit.operators import convolution_function, sine_factors
 
 RNG = np.random.default_rng(7)
 

@@ -34,8 +34,8 @@ import numpy as np
 from .cx import Cx
 from .design import Design
 from .fieldlaw import KERNEL_FAMILIES, FieldLaw
+from .fourier import angular_idft
 from .network import theta_grid, to_angular_modes
-from .operators import angular_idft
 
 __all__ = ["KERNEL_FAMILIES", "Controller", "FieldLaw", "NumericalOverflow", "StepOutput", "projection"]
 

@@ -13,16 +13,15 @@ import numpy as np
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
+from .fourier import angular_dft, half_spectrum
 from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes
 from .operators import (
     add_to_first_column,
-    angular_dft,
     colsum,
     const,
     convolve,
     dense_as_sparse,
-    half_spectrum,
     mass_matrix,
     powers,
     psi_matrix,
@@ -271,7 +270,7 @@ class FieldLaw:
 
     def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx) -> Cx:
         """Phi_n (1 x Nm) from `fixed_gains`: the same law as `control_law` with every
-        Dh-dependent array a constant (about 1 % of its operations)."""
+        Dh-dependent array a constant (no exponentials, no kernel products at run time)."""
         g = const(gains["G1w"]).T() @ u - const(gains["offset"]).T()
         gamma_term = angular_dft(g, self.used_modes) * const(gains["cg"]).T()
         return gamma_term + colsum(const(gains["W"]) * theta_hat)
@@ -302,10 +301,11 @@ class FieldLaw:
         return both[:, :k1], both[:, k1:]
 
     def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx, predicted=None) -> Cx:
-        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi."""
+        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi;
+        predicted: `predicted(arrays, phi_ln)` if already formed (shared with `p1`)."""
         A, B, F = arrays["A"].T(), arrays["B"].T(), arrays["F"]
         conv = convolve(self.K, self.Nm, A, B, theta_full)
-        pred = (predicted or self.predicted(arrays, phi_ln))[0] * Cx(F)
+        pred = (predicted if predicted is not None else self.predicted(arrays, phi_ln))[0] * Cx(F)
         return theta_full - conv * dhat - pred.T()
 
     def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None, predicted=None) -> Cx:
@@ -316,7 +316,7 @@ class FieldLaw:
         if phidot_ln is not None:
             Eg, _ = self._e_gain(arrays)
             return (phidot_ln @ Eg) * F
-        plain, weighted = predicted or self.predicted(arrays, phi_ln)
+        plain, weighted = predicted if predicted is not None else self.predicted(arrays, phi_ln)
         Eg, _ = self._e_gain(arrays)
         ig = const(self.series.input_gain).T() @ Eg  # 1 x (K+1)
         mu = const(self.mu) @ Cx(ca.DM.ones(1, self.K + 1))

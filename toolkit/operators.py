@@ -1,7 +1,8 @@
-"""Discrete operators of the control law: the angular DFT (real-input half spectrum), the
-(1 + s)-weighted mass matrix of piecewise-linear functions, the product-integration convolution
-along the actuator grid, powers of separable exponentials, psi0/psi1 on matrices, and CasADi
-constants (dense and sparse) as `Cx`.  Used by `fieldlaw`; nothing here knows the design."""
+"""Discrete operators of the control law: the folded sine projector, the (1 + s)-weighted mass
+matrix of piecewise-linear functions, the product-integration convolution along the actuator grid,
+powers of separable exponentials, psi0/psi1 on matrices, and CasADi constants (dense and sparse)
+as `Cx`.  The angular transforms are in `fourier`.  Used by `fieldlaw`; nothing here knows the
+design."""
 
 from __future__ import annotations
 
@@ -12,16 +13,9 @@ import numpy as np
 import scipy.sparse as sps
 
 from .cx import Cx, cx_const
-from .network import from_angular_modes, to_angular_modes
 from .series import psi_function
 
 __all__ = [
-    "dft_matrix",
-    "idft_matrix",
-    "half_spectrum",
-    "angular_dft",
-    "angular_idft",
-    "real_dft_factors",
     "sine_factors",
     "mass_matrix",
     "powers",
@@ -36,199 +30,6 @@ __all__ = [
     "convolve",
     "add_to_first_column",
 ]
-
-
-def dft_matrix(N: int) -> np.ndarray:
-    """F[n, j] with v_n = sum_j F[n, j] v_j (network.to_angular_modes as a matrix)."""
-    return to_angular_modes(np.eye(N), axis=0)
-
-
-def idft_matrix(N: int) -> np.ndarray:
-    """G[j, n] with v_j = sum_n G[j, n] v_n (network.from_angular_modes as a matrix)."""
-    return from_angular_modes(np.eye(N), axis=0)
-
-
-@cache
-def half_spectrum(N: int):
-    """Constants of the real-input DFT.  CS (N x N) holds the columns Re F_n for n = 0..N/2 and
-    Im F_n for n = 1..(N-1)/2 (FFT order): the imaginary parts of modes 0 and N/2 are identically
-    zero and are left out, so that `data @ CS` has no structurally zero column and CasADi generates
-    it as a vectorisable dense-times-sparse product (casadi_mtimes_dense_sparse needs a dense
-    result).  keep_re, keep_im (H x N) rebuild all N coefficients of a real signal
-    (c_{-n} = conj c_n) from its half spectrum."""
-    F = dft_matrix(N)
-    H = N // 2 + 1
-    FH = F[:H]
-    S = (N - 1) // 2
-    cs = np.hstack([FH.real.T, FH.imag[1 : 1 + S].T])
-    cs[np.abs(cs) < 1e-14 / N] = 0.0  # the zeros of sin(2 pi n j / N), exact in the formula
-    keep_re = np.zeros((H, N))
-    keep_im = np.zeros((H, N))
-    for k in range(N):
-        src = k if k < H else N - k  # FFT index of -n is N - k
-        keep_re[src, k] = 1.0
-        keep_im[src, k] = 1.0 if k < H else -1.0
-    return dense_as_sparse(cs).re, keep_re, keep_im
-
-
-def _complex_dft_factors(L: int) -> list[np.ndarray]:
-    """F_L = G_r ... G_1 (column convention, F_L[k, m] = exp(-2 pi j m k / L)) by mixed-radix
-    decimation in time: L = p q, p the smallest prime factor; each G has p or q entries per row."""
-    p = next((d for d in range(2, int(np.sqrt(L)) + 1) if L % d == 0), L)
-    m, k = np.arange(L), np.arange(L)
-    if p == L:
-        return [np.exp(-2j * np.pi * np.outer(k, m) / L)]
-    q = L // p
-    G1 = np.zeros((L, L), dtype=complex)  # Y[m2 p + k1] = W_L^(m2 k1) sum_m1 W_p^(m1 k1) z[q m1 + m2]
-    for m2 in range(q):
-        for k1 in range(p):
-            for m1 in range(p):
-                G1[m2 * p + k1, q * m1 + m2] = np.exp(-2j * np.pi * (m2 * k1 / L + m1 * k1 / p))
-    inner = _complex_dft_factors(q)  # for each k1 a q-point DFT over m2, output Z[k1 + p k2]
-    P_in = np.zeros((L, L))
-    P_out = np.zeros((L, L))
-    for k1 in range(p):
-        for j in range(q):
-            P_in[k1 * q + j, j * p + k1] = 1.0
-            P_out[k1 + p * j, k1 * q + j] = 1.0
-    stages = [np.kron(np.eye(p), H) for H in inner]
-    stages[0] = stages[0] @ P_in
-    stages[-1] = P_out @ stages[-1]
-    return [G1, *stages]
-
-
-def _real_form(G: np.ndarray) -> np.ndarray:
-    return np.block([[G.real, -G.imag], [G.imag, G.real]])
-
-
-@cache
-def real_dft_factors(N: int) -> tuple:
-    """Sparse factors with data @ f_1 @ ... @ f_r = data @ CS (`half_spectrum`): the N real samples
-    packed as N/2 complex ones, a mixed-radix FFT of length N/2, and the split into the half
-    spectrum (about half the multiply-adds of CS for N = 50).  Verified against CS; (CS,) when N
-    is odd or the factors would not save work."""
-    CS = half_spectrum(N)[0]
-    cs = np.asarray(ca.DM(CS))
-    if N % 2 or N < 8:
-        return (CS,)
-    L, H, S = N // 2, N // 2 + 1, (N - 1) // 2
-    pack = np.zeros((2 * L, N))
-    pack[np.arange(L), 2 * np.arange(L)] = 1.0  # Re z_m = x_2m
-    pack[L + np.arange(L), 2 * np.arange(L) + 1] = 1.0  # Im z_m = x_2m+1
-    stages = [_real_form(G) for G in _complex_dft_factors(L)]
-    stages[0] = stages[0] @ pack
-    scale = dft_matrix(N)[:H, 0]  # c_n = scale_n X_n (1/N and the grid's phase)
-    Q = np.zeros((N, 2 * L))
-    for n in range(H):
-        w = np.exp(-2j * np.pi * n / N)
-        a, b = scale[n] * (0.5 + w / 2j), scale[n] * (0.5 - w / 2j)  # c_n = a Z_n + b conj Z_r
-        i, r = n % L, (L - n) % L
-        cols = [i, L + i, r, L + r]  # i = r for n = 0 and n = L: accumulate
-        np.add.at(Q[n], cols, [a.real, -a.imag, b.real, b.imag])
-        if 1 <= n <= S:
-            np.add.at(Q[H + n - 1], cols, [a.imag, a.real, b.imag, -b.real])
-    mats = [*stages, Q]
-    for k, A in enumerate(mats):
-        A[np.abs(A) < 1e-15 * np.abs(A).max()] = 0.0
-    total = mats[0]
-    for A in mats[1:]:
-        total = A @ total
-    exact = np.allclose(total, cs.T, rtol=0, atol=1e-13 * np.abs(cs).max())
-    dense_rows = all(np.all(np.any(A != 0, axis=1)) for A in mats)  # no structurally zero output
-    if not (exact and dense_rows) or sum(np.count_nonzero(A) for A in mats) >= np.count_nonzero(cs):
-        return (CS,)
-    return tuple(dense_as_sparse(A.T).re for A in mats)
-
-
-@cache
-def _full_spectrum_maps(N: int):
-    """Sparse maps from [Xh | Yh] (n x 2N, the half spectra of two real signals x, y as `data @ CS`
-    gives them) to the full spectrum of x + j y: re = [Xh | Yh] @ P_re, im = [Xh | Yh] @ P_im."""
-    _, keep_re, keep_im = half_spectrum(N)
-    H, S = N // 2 + 1, (N - 1) // 2
-    z_re, z_im = np.zeros((H, N)), np.zeros((S, N))
-    im = keep_im[1 : 1 + S]
-    re_map = np.vstack([keep_re, z_im, z_re, -im])  # Re(x_n) - Im(y_n)
-    im_map = np.vstack([z_re, im, keep_re, z_im])  # Im(x_n) + Re(y_n)
-    return dense_as_sparse(re_map).re, dense_as_sparse(im_map).re
-
-
-def angular_dft(X: Cx, used: np.ndarray) -> Cx:
-    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row: one
-    dense-times-sparse product per real part with the half-spectrum constant (half the
-    multiply-adds of a complex product), then sparse +-1 maps to the modes asked for."""
-    N = X.re.shape[1]
-    H = N // 2 + 1
-    xh = _times_all(X.re, real_dft_factors(N))
-    if X.im is None and len(used) == H and np.array_equal(used, np.arange(H)):
-        n = X.re.shape[0]
-        zero = ca.DM(n, 1)  # structurally zero Im of mode 0 (and of N/2 for even N)
-        im = ca.horzcat(zero, xh[:, H:], *([zero] if N % 2 == 0 else []))
-        return Cx(xh[:, :H], im)
-    if X.im is None:
-        X = Cx(X.re, ca.DM(*X.re.shape))
-    both = ca.horzcat(xh, _times_all(X.im, real_dft_factors(N)))
-    P_re, P_im = _full_spectrum_maps(N)
-    re, im = ca.mtimes(both, P_re), ca.mtimes(both, P_im)
-    if len(used) == N:
-        return Cx(re, im)
-    cols = used.tolist()
-    return Cx(re[:, cols], im[:, cols])
-
-
-@cache
-def _inverse_factors(N: int) -> tuple:
-    """v = half @ g_1 @ ... @ g_r: a real signal from its half spectrum (the layout of CS), by the
-    transposed factors of `real_dft_factors` with the weights N (n = 0, N/2) and 2N folded in."""
-    H, S = N // 2 + 1, (N - 1) // 2
-    w = np.full(H + S, 2.0 * N)
-    w[0] = N
-    if N % 2 == 0:
-        w[H - 1] = N
-    mats = [np.asarray(ca.DM(f)).T for f in reversed(real_dft_factors(N))]
-    mats[0] = w[:, None] * mats[0]
-    return tuple(dense_as_sparse(m).re for m in mats)
-
-
-@cache
-def _complex_split(N: int):
-    """[Re Phi | Im Phi] (1 x 2N, all N modes) @ P = [half spectrum of a | half spectrum of b]
-    for Phi the spectrum of a + j b (a, b real): A_n = (Phi_n + conj Phi_-n)/2,
-    B_n = (Phi_n - conj Phi_-n)/(2j)."""
-    H, S = N // 2 + 1, (N - 1) // 2
-    P = np.zeros((2 * N, 2 * (H + S)))
-    neg = lambda n: (N - n) % N
-    for n in range(H):
-        for src, sign in ((n, 1.0), (neg(n), 1.0)):
-            P[src, n] += 0.5  # Re A_n
-            P[N + src, H + S + n] += 0.5  # Re B_n
-        if 1 <= n <= S:
-            P[N + n, H + n - 1] += 0.5  # Im A_n = (Im Phi_n - Im Phi_-n)/2
-            P[N + neg(n), H + n - 1] -= 0.5
-            P[n, 2 * H + S + n - 1] -= 0.5  # Im B_n = -(Re Phi_n - Re Phi_-n)/2
-            P[neg(n), 2 * H + S + n - 1] += 0.5
-    return dense_as_sparse(P).re
-
-
-def angular_idft(X: Cx, N: int, real_signal: bool) -> Cx:
-    """v_j = sum_n X_n exp(j n theta_j) for every row, the inverse of `angular_dft`.  X holds all
-    N modes (FFT order), or, for a real signal, the modes 0..N/2 (the others are their
-    conjugates) and the result is real.  By the transposed FFT factors: no dense N x N product."""
-    H, S = N // 2 + 1, (N - 1) // 2
-    inv = _inverse_factors(N)
-    n = X.re.shape[0]
-    im = X.im if X.im is not None else ca.DM.zeros(n, X.re.shape[1])
-    if real_signal:
-        half = ca.densify(ca.horzcat(X.re, im[:, 1 : 1 + S]))  # [Re X_0..X_N/2, Im X_1..X_S]
-        return Cx(_times_all(half, inv))
-    both = ca.densify(ca.horzcat(X.re, im)) @ _complex_split(N)  # half spectra of Re v, Im v
-    return Cx(_times_all(both[:, : H + S], inv), _times_all(both[:, H + S :], inv))
-
-
-def _times_all(x, factors):
-    for f in factors:
-        x = ca.mtimes(x, f)
-    return x
 
 
 def sine_factors(S: np.ndarray, tol: float = 1e-12) -> tuple[ca.DM, ca.DM] | None:
