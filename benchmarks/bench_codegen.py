@@ -3,8 +3,11 @@
     python benchmarks/bench_codegen.py [--design designs/paper.toml] [--kernels network] [--json out.json]
 
 One run prints, for the design's M x N two-field controller:
-* the generated C: size, lines, and compile time of the object file at -O1, -O2, -O3 (strict flags);
-* microseconds per call of the full step (`bench`, at each level) and of the control law alone;
+* the generated C: size, lines, and compile time of the object file at -O1, -O2, -O3 and
+  -O3 -march=native (strict flags);
+* microseconds per call of the full step (`bench`, at each level), of the control law alone, and of
+  the control law with its kernels fixed at the initial estimate (`control_law_fixed`);
+* the floor: the law's inputs read once with one multiply-add each (benchmarks/read_floor.c);
 * the CasADi MX Function called from Python (plain call, and through `Function.buffer()`), and
   the compiled library called from Python the same two ways;
 * a naive dense evaluation of the paper's (equ-disU) in numpy: for every new Dh the kernel tables
@@ -330,6 +333,18 @@ def main(argv=None) -> dict:
             f"compile {fb.compile_seconds:.2f} s, {fixed_us:.1f} us/call"
         )
 
+        # ---- the floor: read every input once, with a gain of its own (benchmarks/read_floor.c)
+        n_in = sum(fixed_py.nnz_in(i) for i in range(fixed_py.n_in()))
+        exe = tmp / "read_floor"
+        subprocess.run(
+            [*cc, *codegen.STRICT_FLAGS, "-O3", str(ROOT / "benchmarks" / "read_floor.c"), "-o", str(exe)],
+            check=True,
+            capture_output=True,
+        )
+        out = subprocess.run([str(exe), str(n_in)], check=True, capture_output=True, text=True).stdout
+        res["floor"] = {"entries": n_in, "us": float(re.search(r"us_per_pass ([0-9.eE+-]+)", out).group(1))}
+        print(f"floor: {n_in} input entries read once, one multiply-add each: {res['floor']['us']:.2f} us")
+
         # ---- called from Python
         dm_args = [ca.DM(a) for a in args]
         t = {
@@ -500,6 +515,9 @@ def markdown(res: dict) -> str:
         f"| control law <= {TARGETS['law_us']:g} us | {law['us']:.1f} us | {_met(law['us'] <= TARGETS['law_us'])} |",
         f"| control law with fixed kernels (known delay) <= {TARGETS['law_us']:g} us | "
         + f"{res['law_fixed']['us']:.1f} us | {_met(res['law_fixed']['us'] <= TARGETS['law_us'])} |",
+        f"| (floor: the law's {res['floor']['entries']} input entries read once, one multiply-add each, "
+        + "`benchmarks/read_floor.c`, -O3) "
+        + f"| {res['floor']['us']:.1f} us | |",
         f"| full step <= {TARGETS['step_us']:g} us | {step_us:.1f} us | {_met(step_us <= TARGETS['step_us'])} |",
         f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C law (like for like: both compute U) "
         + f"| {ratios['naive / C law']:.1f}x | {_met(ratios['naive / C law'] >= TARGETS['naive_ratio'])} |",
