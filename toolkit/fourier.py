@@ -109,7 +109,7 @@ def real_dft_factors(N: int) -> tuple:
         if 1 <= n <= S:
             np.add.at(Q[H + n - 1], cols, [a.imag, a.real, b.imag, -b.real])
     mats = [*stages, Q]
-    for k, A in enumerate(mats):
+    for A in mats:
         A[np.abs(A) < 1e-15 * np.abs(A).max()] = 0.0
     total = mats[0]
     for A in mats[1:]:
@@ -135,9 +135,9 @@ def _full_spectrum_maps(N: int):
 
 
 def angular_dft(X: Cx, used: np.ndarray) -> Cx:
-    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row: one
-    dense-times-sparse product per real part with the half-spectrum constant (half the
-    multiply-adds of a complex product), then sparse +-1 maps to the modes asked for."""
+    """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row: the
+    factored real-input transform (`real_dft_factors`) of each real part, then sparse +-1 maps to
+    the modes asked for."""
     N = X.re.shape[1]
     H = N // 2 + 1
     xh = _times_all(X.re, real_dft_factors(N))
