@@ -67,7 +67,7 @@ FUNCTIONS = {"step": "controller_step", "law": "control_law", "law_fixed": "cont
 _WHAT = {
     "step": "controller step (control law and update law)",
     "law": "control law",
-    "law_fixed": "control law with its kernels fixed at the design's initial delay estimate (known delay)",
+    "law_fixed": "control law for a known delay, its kernels fixed at the design's initial delay estimate",
 }
 #: The flags every build uses (the issue's acceptance flags); the optimisation level is separate.
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
@@ -388,7 +388,9 @@ def generate(
         ]
         context = dict(
             fname=fname,
-            what=_WHAT[function],
+            what=_WHAT[function].replace(
+                "the design's initial delay estimate", f"Dh = {design.delay.initial_estimate:g} (delay.initial_estimate)"
+            ),
             toolkit_version=parts["toolkit_version"],
             casadi_version=parts["casadi_version"],
             design_name=design.name,
