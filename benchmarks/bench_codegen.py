@@ -3,8 +3,8 @@
     python benchmarks/bench_codegen.py [--design designs/paper.toml] [--kernels network] [--json out.json]
 
 One run prints, for the design's M x N two-field controller:
-* the generated C: size, lines, and compile time of the object file at -O1, -O2, -O3 and
-  -O3 -march=native (strict flags);
+* the generated C: size, lines, and compile time of the object file at -O1, -O2, -O3,
+  -O3 -funroll-loops and -O3 -march=native (strict flags);
 * microseconds per call of the full step (`bench`, at each level), of the control law alone, and of
   the control law with its kernels fixed at the initial estimate (`control_law_fixed`);
 * the floor: the law's inputs read once with one multiply-add each (benchmarks/read_floor.c);
@@ -46,7 +46,8 @@ from toolkit.network import angular_modes, from_angular_modes, theta_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"law_us": 5.0, "step_us": 50.0, "naive_ratio": 100.0}
-LEVELS = ("-O1", "-O2", "-O3", "-O3 -march=native")  # strict flags plus these; -O3 is the default
+LEVELS = ("-O1", "-O2", "-O3", "-O3 -funroll-loops", "-O3 -march=native")  # strict flags plus these
+FAST = ("-O3 -funroll-loops", "-O3 -march=native", "-O3")  # for the laws; -O3 (the default) last
 
 
 # ---------------------------------------------------------------------------- timing
@@ -87,6 +88,16 @@ class Bound:
     def __call__(self):
         self.trigger()
         return self.outs
+
+
+def variants(out: Path, fn: ca.Function, args, workdir: Path) -> tuple[dict, codegen.BuildResult]:
+    """us per call of the generated `out` at each of FAST (the default -O3 last, so that the build
+    left in `out` is the default one), and that default build."""
+    us = {}
+    for opt in FAST:
+        b = codegen.build(out, opt=opt)
+        us[opt] = run_bench(b, fn, args, workdir)
+    return us, b
 
 
 def run_bench(result: codegen.BuildResult, fn: ca.Function, args, workdir: Path) -> float:
@@ -306,25 +317,22 @@ def main(argv=None) -> dict:
         step_c = codegen.load(tmp / "step")
 
         lgen = codegen.generate(design, tmp / "law", opts.kernels, function="law")
-        law_native_us = run_bench(codegen.build(tmp / "law", opt=LEVELS[-1]), law_py, args[:-1], tmp)
-        lb = codegen.build(tmp / "law", opt="-O3")  # the library loaded below: the default build
-        law_c_us = run_bench(lb, law_py, args[:-1], tmp)
+        law_us, lb = variants(tmp / "law", law_py, args[:-1], tmp)
+        law_c_us = law_us["-O3"]
         law_c = codegen.load(tmp / "law")
-        res["law"] = {"c_bytes": lgen.c_bytes, "compile_s": lb.compile_seconds, "us": law_c_us}
-        res["law"]["native_us"] = law_native_us
+        res["law"] = {"c_bytes": lgen.c_bytes, "compile_s": lb.compile_seconds, "us": law_c_us, "variants": law_us}
         print(
             f"control law alone: {lgen.c_bytes / 1e6:.2f} MB, compile {lb.compile_seconds:.2f} s, {law_c_us:.1f} us/call"
         )
         fixed_py = codegen.controller_function(design, opts.kernels, "law_fixed")
         fgen = codegen.generate(design, tmp / "fixed", opts.kernels, function="law_fixed")
-        fixed_native_us = run_bench(codegen.build(tmp / "fixed", opt=LEVELS[-1]), fixed_py, args[:-2], tmp)
-        fb = codegen.build(tmp / "fixed", opt="-O3")
-        fixed_us = run_bench(fb, fixed_py, args[:-2], tmp)
+        fixed_variants, fb = variants(tmp / "fixed", fixed_py, args[:-2], tmp)
+        fixed_us = fixed_variants["-O3"]
         res["law_fixed"] = {
             "c_bytes": fgen.c_bytes,
             "compile_s": fb.compile_seconds,
             "us": fixed_us,
-            "native_us": fixed_native_us,
+            "variants": fixed_variants,
             "dhat": design.delay.initial_estimate,
         }
         res["census"]["law_fixed"] = census(fixed_py)
@@ -468,24 +476,25 @@ def markdown(res: dict) -> str:
         f"Design `{res['design']}` ({res['grid']}), {res['kernels']} kernels; "
         + "`python benchmarks/bench_codegen.py --markdown docs/codegen.md`.",
         "",
-        "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 | -O3 -march=native |",
-        "|---|---|---|---|---|---|---|---|",
+        "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 | -O3 -funroll-loops "
+        + "| -O3 -march=native |",
+        "|---|---|---|---|---|---|---|---|---|",
         f"| `controller_step` | {res['c_bytes'] / 1e6:.2f} MB | {res['c_lines']} | {8 * res['sz_w'] / 1e3:.0f} kB"
         + f" | {compile_cells} |",
-        f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s | |",
+        f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s | | |",
         f"| `control_law_fixed` | {res['law_fixed']['c_bytes'] / 1e6:.2f} MB | | | | | "
-        + f"{res['law_fixed']['compile_s']:.2f} s | |",
+        + f"{res['law_fixed']['compile_s']:.2f} s | | |",
         "",
         f"Largest constant array in the C: {res['largest_constant']['entries']} entries "
         + f"(max(M, N, K+1)^2 = {res['largest_constant']['bound']}; one gamma_(j,m,l) array of (equ-disU) "
         + f"would have {res['largest_constant']['gamma_jml']}).",
         "",
-        "| compiled C (`bench`), us per call | -O1 | -O2 | -O3 | -O3 -march=native |",
-        "|---|---|---|---|---|",
+        "| compiled C (`bench`), us per call | -O1 | -O2 | -O3 | -O3 -funroll-loops | -O3 -march=native |",
+        "|---|---|---|---|---|---|",
         f"| full step | {step_cells} |",
-        f"| control law alone | | | {law['us']:.1f} | {law['native_us']:.1f} |",
-        f"| control law, kernels fixed at Dh = {res['law_fixed']['dhat']:g} | | | {res['law_fixed']['us']:.1f} "
-        + f"| {res['law_fixed']['native_us']:.1f} |",
+        f"| control law alone | | | {_cells(law['variants'])} |",
+        f"| control law, kernels fixed at Dh = {res['law_fixed']['dhat']:g} | | | "
+        + f"{_cells(res['law_fixed']['variants'])} |",
         "",
         "| variant | us per call | / C step |",
         "|---|---|---|",
@@ -530,6 +539,10 @@ def markdown(res: dict) -> str:
         + f"product-integration weights: u {de['u']:.2g}, z {de['z']:.2g}.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _cells(us: dict) -> str:
+    return " | ".join(f"{us[o]:.1f}" for o in ("-O3", "-O3 -funroll-loops", "-O3 -march=native"))
 
 
 def _met(ok: bool) -> str:

@@ -527,6 +527,12 @@ def test_cli_no_compiler(tmp_path, monkeypatch):
     assert "$CC" in err and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("opt", ["O3", "-O3 -o x", "-std=c11", "", "'-O3"])
+def test_cli_bad_optimisation_flags(opt, tmp_path):
+    err = _one_line_error(_cli([DESIGNS["complex"], "--out", tmp_path / "o", "--opt", opt]))
+    assert err.startswith("error: opt:") and not (tmp_path / "o").exists()
+
+
 def test_generate_leaves_no_partial_output_on_failure(designs, tmp_path, monkeypatch):
     """A failure mid-generation leaves neither out_dir nor a temporary directory behind."""
     out = tmp_path / "gen"

@@ -11,7 +11,16 @@ from pathlib import Path
 
 import click
 
-from .codegen import DEFAULT_OPT, FUNCTIONS, STRICT_FLAGS, CodegenError, build, find_compiler, generate
+from .codegen import (
+    DEFAULT_OPT,
+    FUNCTIONS,
+    STRICT_FLAGS,
+    CodegenError,
+    build,
+    find_compiler,
+    generate,
+    optimisation_flags,
+)
 from .controller import KERNEL_FAMILIES
 from .design import DesignError, load_design
 
@@ -48,10 +57,10 @@ def _size(nbytes: int) -> str:
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
 @click.option(
     "--opt",
-    type=click.Choice(["-O0", "-O1", "-O2", "-O3", "-Os"]),
     default=DEFAULT_OPT,
     show_default=True,
-    help="Optimisation level.",
+    metavar="FLAGS",
+    help="Optimisation flags added to the strict ones, e.g. '-O3 -funroll-loops' (docs/codegen.md).",
 )
 @click.option("--no-build", is_flag=True, help="Write the sources only; do not compile.")
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
@@ -69,6 +78,7 @@ def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
     try:
         if not no_build:
             find_compiler(cc)
+            optimisation_flags(opt)
         gen = generate(design, Path(out_dir), kernels=kernels, function=function, force=force)
     except CodegenError as exc:
         _fail(str(exc))

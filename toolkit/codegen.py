@@ -45,6 +45,7 @@ from .design import Design
 __all__ = [
     "FUNCTIONS",
     "STRICT_FLAGS",
+    "optimisation_flags",
     "BuildResult",
     "CodegenError",
     "CompilerNotFound",
@@ -501,9 +502,23 @@ def _compiler_version(cmd: list[str]) -> str:
     return out.splitlines()[0] if out else "unknown"
 
 
+def optimisation_flags(opt: str) -> list[str]:
+    """The optimisation flags as a list; each must be an option (start with '-') and must not name
+    an output (-o) or a language standard (the strict flags fix -std=c99)."""
+    try:
+        flags = shlex.split(opt)
+    except ValueError as exc:
+        raise CodegenError("opt", f"cannot be split into flags: {exc}") from None
+    bad = [f for f in flags if not f.startswith("-") or f == "-o" or f.startswith("-std=")]
+    if not flags or bad:
+        raise CodegenError("opt", f"must be compiler options such as '-O3 -funroll-loops', got {opt!r}")
+    return flags
+
+
 def build(out_dir, cc: str | None = None, opt: str = DEFAULT_OPT, force: bool = False) -> BuildResult:
     """Compile lib<f>.so, lib<f>.a and bench with STRICT_FLAGS + opt (the Makefile's commands);
     reuse them when build.json matches the generated key, compiler and flags."""
+    optimisation_flags(opt)
     out_dir = Path(out_dir)
     stamp = _read_json(out_dir / STAMP)
     if not stamp or not _files_intact(out_dir, stamp):
@@ -520,7 +535,7 @@ def build(out_dir, cc: str | None = None, opt: str = DEFAULT_OPT, force: bool = 
 
     with contextlib.suppress(FileNotFoundError):
         (out_dir / BUILD_STAMP).unlink()
-    flags = [*STRICT_FLAGS, *shlex.split(opt)]  # opt may be several flags: "-O3 -march=native"
+    flags = [*STRICT_FLAGS, *optimisation_flags(opt)]  # opt may be several flags: "-O3 -funroll-loops"
     log: list[str] = []
     tmp = {p: out_dir / f".{path.name}.tmp" for p, path in outs.items()}
     obj, so, lib, bench = (tmp[p] for p in _BUILD_OUTPUTS)
