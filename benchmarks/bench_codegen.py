@@ -42,6 +42,7 @@ import numpy as np
 
 from toolkit import codegen
 from toolkit.design import load_design
+from toolkit.fieldlaw import history_weights
 from toolkit.network import angular_modes, from_angular_modes, theta_grid
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -209,18 +210,13 @@ def census(fn: ca.Function) -> dict:
 
 def exact_weights(law, dhat: float) -> np.ndarray:
     """The controller's product-integration weights of vartheta(tau_k) per mode (N x K+1), read
-    off its A, B arrays (controller.FieldLaw.control_law): for validating the dense evaluation."""
+    off its A, B arrays (fieldlaw.history_weights): for validating the dense evaluation."""
     arrays = law.kernel_arrays(dhat)
 
     def dense(x):
         return np.asarray(ca.DM(x.re)) + (1j * np.asarray(ca.DM(x.im)) if x.im is not None else 0.0)
 
-    A, B = dense(arrays["A"]), dense(arrays["B"])
-    K = A.shape[1]
-    W = np.zeros((A.shape[0], K + 1), dtype=complex)
-    for k in range(K):
-        W[:, k] = B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)
-    W[:, K] = A[:, 0]
+    W = history_weights(dense(arrays["A"]), dense(arrays["B"]))
     if law.Nm < law.N:  # a real field computes modes 0..N/2; the weights depend on mu_n = mu_{-n}
         W = W[[k if k < law.Nm else law.N - k for k in range(law.N)]]
     return W

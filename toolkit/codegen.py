@@ -65,11 +65,6 @@ __all__ = [
 
 #: What can be generated: the full step (default) or the control law alone.
 FUNCTIONS = {"step": "controller_step", "law": "control_law", "law_fixed": "control_law_fixed"}
-_WHAT = {
-    "step": "controller step (control law and update law)",
-    "law": "control law",
-    "law_fixed": "control law for a known delay, its kernels fixed at the design's initial delay estimate",
-}
 #: The flags every build uses (the issue's acceptance flags); the optimisation level is separate.
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 DEFAULT_OPT = "-O3"
@@ -163,6 +158,14 @@ def _controller(design: Design, kernels: str) -> Controller:
             _CONTROLLERS.pop(next(iter(_CONTROLLERS)))
         _CONTROLLERS[key] = Controller(design, kernels=kernels)
     return _CONTROLLERS[key]
+
+
+def _what(function: str, design: Design) -> str:
+    """What the generated function computes, for its README."""
+    if function == "law_fixed":
+        dh = design.delay.initial_estimate
+        return f"control law for a known delay, its kernels fixed at Dh = {dh:g} (delay.initial_estimate)"
+    return "controller step (control law and update law)" if function == "step" else "control law"
 
 
 def _function_name(function: str) -> str:
@@ -389,9 +392,7 @@ def generate(
         ]
         context = dict(
             fname=fname,
-            what=_WHAT[function].replace(
-                "the design's initial delay estimate", f"Dh = {design.delay.initial_estimate:g} (delay.initial_estimate)"
-            ),
+            what=_what(function, design),
             toolkit_version=parts["toolkit_version"],
             casadi_version=parts["casadi_version"],
             design_name=design.name,

@@ -31,7 +31,7 @@ from .operators import (
     sparse_const,
 )
 
-__all__ = ["FieldLaw", "KERNEL_FAMILIES"]
+__all__ = ["FieldLaw", "KERNEL_FAMILIES", "history_weights"]
 
 KERNEL_FAMILIES = ("network", "continuum")
 
@@ -261,9 +261,7 @@ class FieldLaw:
         K = self.K
         A, B, F, G1 = (np.asarray(arrays[k], dtype=complex) for k in ("A", "B", "F", "G1"))
         den = 1.0 - A[:, 0] * dhat
-        W = np.zeros((K, self.Nm), dtype=complex)
-        for k in range(K):  # vartheta(tau_k) meets A at lag K - k (k >= 1) and B at lag K - 1 - k
-            W[k] = dhat * (B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)) / den
+        W = (dhat * history_weights(A, B)[:, :K] / den[:, None]).T
         G1w = np.zeros(self.M, dtype=complex)  # zero on the leader rings: u enters uncut (no copy)
         G1w[1:-1] = G1.ravel() * self.weights[1:-1]
         return {"G1w": G1w, "offset": G1w @ self.formation, "cg": F[:, K] / den, "W": W}
@@ -317,8 +315,8 @@ class FieldLaw:
             Eg, _ = self._e_gain(arrays)
             return (phidot_ln @ Eg) * F
         plain, weighted = predicted if predicted is not None else self.predicted(arrays, phi_ln)
-        Eg, _ = self._e_gain(arrays)
-        ig = const(self.series.input_gain).T() @ Eg  # 1 x (K+1)
+        ser = self.series
+        ig = const(ser.input_gain * ser.gain).T() @ arrays["E"]  # 1 x (K+1): sum_l b_l g_l E_l(k)
         mu = const(self.mu) @ Cx(ca.DM.ones(1, self.K + 1))
         return (weighted - mu * plain + theta0.T() @ ig) * F
 
@@ -343,6 +341,18 @@ class FieldLaw:
         rate = rate.map(lambda x: ca.reshape(x, self.N, m).T)
         w = const(self.weights[1:-1])
         return rate * (w @ Cx(ca.DM.ones(1, self.N)))
+
+
+def history_weights(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The product-integration weight of vartheta_n(tau_k) in int_0^1 p_n(1, tau) vartheta_n dtau,
+    Nm x (K+1), from the arrays A, B of `kernel_arrays` (numpy): vartheta(tau_k) meets A at lag
+    K - k (k >= 1) and B at lag K - 1 - k (`control_law`); column K, vartheta(1) = Phi, is A at 0."""
+    K = A.shape[1]
+    W = np.zeros((A.shape[0], K + 1), dtype=complex)
+    for k in range(K):
+        W[:, k] = B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)
+    W[:, K] = A[:, 0]
+    return W
 
 
 # ---------------------------------------------------------------------- Cx helpers

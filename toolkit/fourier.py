@@ -13,20 +13,15 @@ import casadi as ca
 import numpy as np
 
 from .cx import Cx
-from .network import from_angular_modes, to_angular_modes
+from .network import to_angular_modes
 from .operators import dense_as_sparse
 
-__all__ = ["dft_matrix", "idft_matrix", "half_spectrum", "real_dft_factors", "angular_dft", "angular_idft"]
+__all__ = ["dft_matrix", "half_spectrum", "real_dft_factors", "angular_dft", "angular_idft"]
 
 
 def dft_matrix(N: int) -> np.ndarray:
     """F[n, j] with v_n = sum_j F[n, j] v_j (network.to_angular_modes as a matrix)."""
     return to_angular_modes(np.eye(N), axis=0)
-
-
-def idft_matrix(N: int) -> np.ndarray:
-    """G[j, n] with v_j = sum_n G[j, n] v_n (network.from_angular_modes as a matrix)."""
-    return from_angular_modes(np.eye(N), axis=0)
 
 
 @cache
