@@ -233,16 +233,18 @@ def test_control_law_alone_compiled(tiny, tmp_path):
 
 
 @needs_cc
-@pytest.mark.parametrize("which", ["tiny", "paper"])
-def test_fixed_gain_law_compiled(which, tiny, designs, tmp_path):
-    """control_law_fixed compiled = Python, and = control_law at dhat = delay.initial_estimate."""
-    design = tiny if which == "tiny" else designs["paper"]
-    ctrl = codegen._controller(design, "network")
-    codegen.generate(design, tmp_path / "fixed", function="law_fixed")
+@pytest.mark.parametrize("which,kernels", [("tiny", "network"), ("paper", "network"), ("complex", "continuum")])
+def test_fixed_gain_law_compiled(which, kernels, tiny, designs, tmp_path):
+    """control_law_fixed compiled (C loops for its reductions, straight-line transforms) = the
+    plain CasADi Function, and = control_law at dhat = delay.initial_estimate; complex kernels
+    take the four real products of each complex reduction."""
+    design = tiny if which == "tiny" else designs[which]
+    ctrl = codegen._controller(design, kernels)
+    codegen.generate(design, tmp_path / "fixed", kernels=kernels, function="law_fixed")
     codegen.build(tmp_path / "fixed", opt="-O1")
     fixed_c = Bound(codegen.load(tmp_path / "fixed"))
-    fixed_py = Bound(codegen.controller_function(design, function="law_fixed"))
-    law_py = Bound(codegen.controller_function(design, function="law"))
+    fixed_py = Bound(codegen.controller_function(design, kernels, function="law_fixed"))
+    law_py = Bound(codegen.controller_function(design, kernels, function="law"))
     assert fixed_c.fn.name() == "control_law_fixed"
     assert fixed_c.fn.name_in() == fixed_py.fn.name_in() == law_py.fn.name_in()[:7]
     dl = design.delay

@@ -16,7 +16,7 @@ PKG = Path(toolkit.__file__).parent
 # upstream -> downstream order of the mathematics core (STYLE.md)
 ORDER = [
     "entire", "network", "design", "formation", "cx", "series", "kernels", "transform", "operators",
-    "fourier", "fieldlaw", "controller",
+    "ckernel", "fourier", "fieldlaw", "controller",
 ]
 
 

@@ -185,6 +185,14 @@ def controller_function(design: Design, kernels: str = "network", function: str 
     return c.step_function if function == "step" else c.law_function
 
 
+def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
+    """The Function handed to CasADi's CodeGenerator: `controller_function`'s, except that the
+    fixed-kernel law's reductions are C loops (toolkit/ckernel.py; same name and signature)."""
+    if function == "law_fixed":
+        return _controller(design, kernels).law_fixed_function(c_loops=True)
+    return controller_function(design, kernels, function)
+
+
 # ---------------------------------------------------------------------------- the hash
 
 
@@ -375,7 +383,7 @@ def generate(
         )
 
     t0 = time.perf_counter()
-    fn = controller_function(design, kernels, function)
+    fn = _generated_function(design, kernels, function)
     c = _controller(design, kernels)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     os.chmod(tmp, 0o777 & ~_umask())

@@ -31,6 +31,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .ckernel import CReductions, Reductions, straight_line
 from .cx import Cx
 from .design import Design
 from .fieldlaw import KERNEL_FAMILIES, FieldLaw
@@ -181,14 +182,16 @@ class Controller:
             ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
         )
 
-    def law_fixed_function(self, dhat: float | None = None) -> ca.Function:
+    def law_fixed_function(self, dhat: float | None = None, c_loops: bool = False) -> ca.Function:
         """control_law_fixed(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im) -> U and Phi: the control
         law with its kernels computed once, at dhat (default: the design's initial estimate), for
-        operation with a known delay (Dh constant).  Same outputs as `law_function` at that Dh."""
+        operation with a known delay (Dh constant).  Same outputs as `law_function` at that Dh.
+        c_loops: its reductions as C loops (`ckernel.CReductions`) and its transforms as SX
+        straight-line code, for code generation only (the Function has no evaluation in Python)."""
         dh = float(self.design.delay.initial_estimate if dhat is None else dhat)
         cache = self.__dict__.setdefault("_fixed_fns", {})
-        if dh in cache:
-            return cache[dh]
+        if (dh, c_loops) in cache:
+            return cache[dh, c_loops]
         lo, hi = self.design.delay.lower, self.design.delay.upper
         if not lo <= dh <= hi:
             raise ValueError(f"dhat = {dh} is outside [delay.lower, delay.upper] = [{lo}, {hi}]")
@@ -201,8 +204,10 @@ class Controller:
             arrays = {k: vals[f"{k}_{name}_re"] + 1j * vals[f"{k}_{name}_im"] for k in ("A", "B", "G1")}
             arrays["F"] = vals[f"F_{name}"]
             gains = law.fixed_gains(arrays, dh)
-            Phi = law.control_law_fixed(gains, pos[name], self._used_columns(law, th[name]))
-            outs[name] = self._leader_values(law, Phi)
+            sums = law.fixed_reductions(gains, pos[name], th[name], CReductions if c_loops else Reductions)
+            tail = lambda g, hist, law=law, gains=gains: self._leader_values(law, law.fixed_modes(gains, g, hist))
+            # in C, the short transforms of the 1 x N results run best as straight-line code
+            outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums) if c_loops else tail(*sums)
         (Pu, Uu), (Pz, Uz) = outs["u"], outs["z"]
         fn = ca.Function(
             "control_law_fixed",
@@ -211,7 +216,7 @@ class Controller:
             ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im"],
             ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
         )
-        cache[dh] = fn
+        cache[dh, c_loops] = fn
         return fn
 
     def field_function(self, name: str) -> ca.Function:

@@ -10,6 +10,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .ckernel import Reductions
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
@@ -18,7 +19,6 @@ from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes
 from .operators import (
     add_to_first_column,
-    colsum,
     const,
     convolve,
     dense_as_sparse,
@@ -264,14 +264,26 @@ class FieldLaw:
         W = (dhat * history_weights(A, B)[:, :K] / den[:, None]).T
         G1w = np.zeros(self.M, dtype=complex)  # zero on the leader rings: u enters uncut (no copy)
         G1w[1:-1] = G1.ravel() * self.weights[1:-1]
-        return {"G1w": G1w, "offset": G1w @ self.formation, "cg": F[:, K] / den, "W": W}
+        gains = {"G1w": G1w, "offset": G1w @ self.formation, "cg": F[:, K] / den, "W": W}
+        return {k: _flush_subnormal(v) for k, v in gains.items()}
 
-    def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx) -> Cx:
+    def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> Cx:
         """Phi_n (1 x Nm) from `fixed_gains`: the same law as `control_law` with every
-        Dh-dependent array a constant (no exponentials, no kernel products at run time)."""
-        g = const(gains["G1w"]).T() @ u - const(gains["offset"]).T()
-        gamma_term = angular_dft(g, self.used_modes) * const(gains["cg"]).T()
-        return gamma_term + colsum(const(gains["W"]) * theta_hat)
+        Dh-dependent array a constant (no exponentials, no kernel products at run time).
+        theta_hat is K x N (all modes; a real field reads its leading Nm columns)."""
+        return self.fixed_modes(gains, *self.fixed_reductions(gains, u, theta_hat, reductions))
+
+    def fixed_reductions(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> tuple[Cx, Cx]:
+        """The fixed-kernel law's two reductions: the ring sum G1w^T (u - ubar) (1 x N, physical)
+        and the history sum sum_k W[k, n] vartheta_n(tau_k) (1 x Nm); reductions:
+        `ckernel.Reductions` (plain CasADi) or `ckernel.CReductions` (C loops, code generation)."""
+        assert np.array_equal(self.used_modes, np.arange(self.Nm))  # a prefix of the columns
+        g = reductions.column_dots(const(gains["G1w"]), u) - const(gains["offset"]).T()
+        return g, reductions.weighted_column_sums(const(gains["W"]), theta_hat)
+
+    def fixed_modes(self, gains: dict, g: Cx, history: Cx) -> Cx:
+        """Phi_n = cg_n DFT_n(g) + history_n (1 x Nm), from `fixed_reductions`."""
+        return angular_dft(g, self.used_modes) * const(gains["cg"]).T() + history
 
     def modal_phi(self, phi: Cx) -> Cx:
         """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product
@@ -341,6 +353,17 @@ class FieldLaw:
         rate = rate.map(lambda x: ca.reshape(x, self.N, m).T)
         w = const(self.weights[1:-1])
         return rate * (w @ Cx(ca.DM.ones(1, self.N)))
+
+
+def _flush_subnormal(x: np.ndarray) -> np.ndarray:
+    """Subnormal parts (|x| < 2.2e-308) set to zero, as flush-to-zero hardware would: a product
+    with a subnormal constant takes a microcode assist (about 100 cycles on x86), and the change
+    in any sum is below the smallest normal number."""
+    x = np.array(x, dtype=complex)
+    tiny = np.finfo(float).tiny
+    x.real[np.abs(x.real) < tiny] = 0.0
+    x.imag[np.abs(x.imag) < tiny] = 0.0
+    return x
 
 
 def history_weights(A: np.ndarray, B: np.ndarray) -> np.ndarray:

@@ -132,8 +132,13 @@ def _full_spectrum_maps(N: int):
 def angular_dft(X: Cx, used: np.ndarray) -> Cx:
     """Columns `used` (FFT indices) of X @ F^T, the angular Fourier coefficients of every row: the
     factored real-input transform (`real_dft_factors`) of each real part, then sparse +-1 maps to
-    the modes asked for."""
+    the modes asked for.  A single SX row goes through `fft_scalars` instead (straight-line C)."""
     N = X.re.shape[1]
+    if _is_sx_row(X):
+        phase = dft_matrix(N)[:, 0]  # (1/N) exp(-j n theta_0)
+        re, im = fft_scalars(_scalars(X), -1)
+        pick = [(re[n] * phase[n].real - im[n] * phase[n].imag, re[n] * phase[n].imag + im[n] * phase[n].real) for n in used]
+        return _row(pick)
     H = N // 2 + 1
     xh = _times_all(X.re, real_dft_factors(N))
     if X.im is None and len(used) == H and np.array_equal(used, np.arange(H)):
@@ -191,6 +196,8 @@ def angular_idft(X: Cx, N: int, real_signal: bool) -> Cx:
     N modes (FFT order), or, for a real signal, the modes 0..N/2 (the others are their
     conjugates) and the result is real.  By the transposed FFT factors: no dense N x N product."""
     H, S = N // 2 + 1, (N - 1) // 2
+    if _is_sx_row(X):
+        return _straight_idft(X, N, real_signal)
     inv = _inverse_factors(N)
     n = X.re.shape[0]
     im = X.im if X.im is not None else ca.DM.zeros(n, X.re.shape[1])
@@ -205,3 +212,98 @@ def _times_all(x, factors):
     for f in factors:
         x = ca.mtimes(x, f)
     return x
+
+
+# ---------------------------------------------------------------------- straight-line FFT (SX)
+
+
+def fft_scalars(z, sign: int) -> tuple[list, list]:
+    """Z_k = sum_m z_m exp(sign 2 pi j m k / L) for a list of L complex scalars z = (re, im) (SX or
+    numbers; a part may be 0): mixed-radix decimation in time, prime-length butterflies in the
+    symmetric form (sums and differences of m and L - m), trivial twiddles (1, -1, +-j) as swaps.
+    About 30 flops per point for L = 50, against 84 multiply-adds per point of `real_dft_factors`;
+    with SX, constant zeros (a real input) fold away."""
+    re, im = _fft([(a, b) for a, b in zip(*z)] if isinstance(z, tuple) else list(z), sign)
+    return re, im
+
+
+def _fft(z: list, sign: int) -> tuple[list, list]:
+    L = len(z)
+    if L == 1:
+        return [z[0][0]], [z[0][1]]
+    p = next((d for d in range(2, int(np.sqrt(L)) + 1) if L % d == 0), L)
+    q = L // p
+    subs = [_fft(z[r::p], sign) for r in range(p)]  # Y_r = FFT_q(z_{r + p m})
+    out_re, out_im = [None] * L, [None] * L
+    for k1 in range(q):
+        t = [_twiddle((subs[r][0][k1], subs[r][1][k1]), sign * r * k1, L) for r in range(p)]
+        for k2, (a, b) in enumerate(_prime_dft(t, sign)):
+            out_re[k1 + q * k2], out_im[k1 + q * k2] = a, b
+    return out_re, out_im
+
+
+def _twiddle(z, e: int, L: int):
+    """z exp(j 2 pi e / L); exact for multiples of a quarter turn."""
+    e %= L
+    if e == 0:
+        return z
+    if (4 * e) % L == 0:
+        quarter = 4 * e // L  # 1: j, 2: -1, 3: -j
+        a, b = z
+        return [(-b, a), (-a, -b), (b, -a)][quarter - 1]
+    c, s = np.cos(2 * np.pi * e / L), np.sin(2 * np.pi * e / L)
+    return (z[0] * c - z[1] * s, z[0] * s + z[1] * c)
+
+
+def _prime_dft(t: list, sign: int) -> list:
+    """The p-point DFT of t (p prime) by the symmetric pairs m, p - m."""
+    p = len(t)
+    if p == 2:
+        (a, b), (c, d) = t
+        return [(a + c, b + d), (a - c, b - d)]
+    h = (p - 1) // 2
+    s = [(t[m][0] + t[p - m][0], t[m][1] + t[p - m][1]) for m in range(1, h + 1)]
+    d = [(t[m][0] - t[p - m][0], t[m][1] - t[p - m][1]) for m in range(1, h + 1)]
+    out = [None] * p
+    out[0] = (t[0][0] + _sum(x for x, _ in s), t[0][1] + _sum(y for _, y in s))
+    for k in range(1, h + 1):
+        ang = [2 * np.pi * m * k / p for m in range(1, h + 1)]
+        ar = t[0][0] + _sum(np.cos(a) * x for a, (x, _) in zip(ang, s))
+        ai = t[0][1] + _sum(np.cos(a) * y for a, (_, y) in zip(ang, s))
+        br = _sum(np.sin(a) * x for a, (x, _) in zip(ang, d))  # sum sin * d, times j sign
+        bi = _sum(np.sin(a) * y for a, (_, y) in zip(ang, d))
+        out[k] = (ar - sign * bi, ai + sign * br)
+        out[p - k] = (ar + sign * bi, ai - sign * br)
+    return out
+
+
+def _sum(terms):
+    terms = list(terms)
+    while len(terms) > 1:  # pairwise: no long dependent chain
+        terms = [terms[i] + terms[i + 1] if i + 1 < len(terms) else terms[i] for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
+def _is_sx_row(X: Cx) -> bool:
+    return isinstance(X.re, ca.SX) and X.re.shape[0] == 1
+
+
+def _scalars(X: Cx) -> list:
+    n = X.re.shape[1]
+    im = X.im if X.im is not None else ca.SX.zeros(1, n)
+    return [(X.re[0, j], im[0, j]) for j in range(n)]
+
+
+def _row(z: list) -> Cx:
+    return Cx(ca.horzcat(*[a for a, _ in z]), ca.horzcat(*[b for _, b in z]))
+
+
+def _straight_idft(X: Cx, N: int, real_signal: bool) -> Cx:
+    """`angular_idft` of one SX row by `fft_scalars`: v_j = sum_n X_n exp(j n theta_0) W^(n j)."""
+    c = _scalars(X)
+    if real_signal:  # modes 0..N/2 given; X_{-n} = conj X_n
+        c = c + [(c[N - n][0], -c[N - n][1]) for n in range(len(c), N)]
+    phase = np.conj(dft_matrix(N)[:, 0]) * N  # exp(j n theta_0)
+    c = [(a * ph.real - b * ph.imag, a * ph.imag + b * ph.real) for (a, b), ph in zip(c, phase)]
+    re, im = fft_scalars(c, +1)
+    return Cx(ca.horzcat(*re)) if real_signal else Cx(ca.horzcat(*re), ca.horzcat(*im))

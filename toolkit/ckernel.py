@@ -1,0 +1,146 @@
+"""Dot-product loops written in C, for the generated code: the law's reductions along a column.
+
+CasADi's generated products reduce a column as one dependent chain of adds (`casadi_mtimes_dense`),
+or, for a one-row left factor, loop over the right factor's entries one scalar at a time
+(`casadi_mtimes_dense_sparse`); gcc vectorises neither without `-ffast-math`.  The fixed-kernel law
+(`Controller.law_fixed_function`) is made of such reductions: ring sums of the positions and
+per-mode weighted sums over the actuator history.  Here each is a `casadi.Function.jit` whose C
+body sums with four partial sums (which gcc turns into SIMD), created with
+`jit=False, buffered=False`: CasADi's `CodeGenerator` copies the body into the generated file
+and passes the arrays by pointer; nothing is compiled at construction, and the Function has no
+numerical evaluation in Python.  The reference stays the plain CasADi graph
+(`Reductions()` below): the compiled C is checked against it (tests/test_codegen.py); the sums
+are reassociated, so the two agree to rounding, not bitwise.
+
+Both reductions take the data as a dense R x C matrix (column-major, as CasADi stores it) and a
+constant; the data pointer may be null (CasADi's convention for an all-zero input).
+`straight_line` wraps short-vector work (the law's 1 x N transforms) in an SX Function, whose C is
+straight-line code rather than loops over sparsity tables.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import casadi as ca
+
+from .cx import Cx
+
+__all__ = ["CReductions", "Reductions", "column_dots_c", "straight_line", "weighted_column_sums_c"]
+
+_DOT4 = """
+    s[0] = s[1] = s[2] = s[3] = 0;
+    for (i = 0; i + 4 <= {R}; i += 4)
+      for (l = 0; l < 4; ++l) s[l] += a[i + l] * b[i + l];
+    for (; i < {R}; ++i) s[0] += a[i] * b[i];
+    dots[j] = (s[0] + s[2]) + (s[1] + s[3]);"""
+
+
+def _body(R: int, C: int, weight_step: str) -> str:
+    """Four partial sums in an array (s[l], l = 0..3): the form gcc's SLP vectoriser turns into
+    two-lane SSE2 products at -O3 (four named scalars are not vectorised once the loop is unrolled)."""
+    return (
+        "  casadi_int i, j, l;\n  casadi_real s[4];\n  const casadi_real *a, *b;\n  if (!dots) return 0;\n"
+        f"  if (!data) {{ for (j = 0; j < {C}; ++j) dots[j] = 0; return 0; }}\n"
+        f"  for (j = 0; j < {C}; ++j) {{\n    a = data + j * {R}; b = gain{weight_step};"
+        + _DOT4.format(R=R)
+        + "\n  }\n  return 0;\n"
+    )
+
+
+@cache
+def column_dots_c(R: int, C: int) -> ca.Function:
+    """fx_coldot_RxC(gain[R], data[R x C]) -> dots[1 x C]: dots_j = sum_i gain_i data_ij (one weight vector
+    for every column: the ring sums G1w^T u of the fixed-kernel law)."""
+    sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C)]
+    return ca.Function.jit(
+        f"fx_coldot_{R}x{C}", _body(R, C, ""), ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS
+    )
+
+
+@cache
+def weighted_column_sums_c(R: int, C: int, cols: int) -> ca.Function:
+    """fx_wsum_RxC_cols(gain[R x cols], data[R x C]) -> dots[1 x cols]: dots_j = sum_i gain_ij
+    data_ij over the first `cols` columns of data (the weighted history sum of the fixed-kernel law, whose real field
+    reads modes 0..N/2, the leading columns)."""
+    if not 0 < cols <= C:
+        raise ValueError(f"cols must be in 1..{C}, got {cols}")
+    sp = [ca.Sparsity.dense(R, cols), ca.Sparsity.dense(R, C)]
+    return ca.Function.jit(
+        f"fx_wsum_{R}x{C}_{cols}",
+        _body(R, cols, f" + j * {R}"),
+        ["gain", "data"],
+        ["dots"],
+        sp,
+        [ca.Sparsity.dense(1, cols)],
+        _OPTS,
+    )
+
+
+_OPTS = {"jit": False, "buffered": False}
+
+
+def _bilinear(op, a: Cx, b: Cx) -> Cx:
+    """(a_re + j a_im) op (b_re + j b_im) for an op that is real-bilinear."""
+    pair = lambda p, q: None if p is None or q is None else op(p, q)
+    rr, ii, ri, ir = pair(a.re, b.re), pair(a.im, b.im), pair(a.re, b.im), pair(a.im, b.re)
+    add = lambda p, q: q if p is None else (p if q is None else p + q)
+    return Cx(add(rr, None if ii is None else -ii), add(ri, ir))
+
+
+class Reductions:
+    """The two reductions as plain CasADi operations (evaluable; the reference)."""
+
+    @staticmethod
+    def column_dots(w: Cx, X: Cx) -> Cx:
+        """w^T X (1 x C) for a constant column w (R)."""
+        return _bilinear(lambda p, q: ca.mtimes(p.T, q), w, X)
+
+    @staticmethod
+    def weighted_column_sums(W: Cx, X: Cx) -> Cx:
+        """sum_i W_ij X_ij (1 x cols) over the first cols = W.shape[1] columns of X."""
+        cols = (W.re if W.re is not None else W.im).shape[1]
+        take = lambda q: q if q.shape[1] == cols else q[:, :cols]
+        return _bilinear(lambda p, q: ca.sum1(p * take(q)), W, X)
+
+
+class CReductions:
+    """The same reductions through the C bodies above (code generation only)."""
+
+    @staticmethod
+    def column_dots(w: Cx, X: Cx) -> Cx:
+        """w^T X (1 x C) for a constant column w (R)."""
+
+        def op(p, q):
+            return column_dots_c(*q.shape)(ca.densify(p), q)
+
+        return _bilinear(op, w, X)
+
+    @staticmethod
+    def weighted_column_sums(W: Cx, X: Cx) -> Cx:
+        """sum_i W_ij X_ij (1 x cols) over the first cols = W.shape[1] columns of X."""
+
+        def op(p, q):
+            return weighted_column_sums_c(q.shape[0], q.shape[1], p.shape[1])(ca.densify(p), q)
+
+        return _bilinear(op, W, X)
+
+
+def straight_line(name: str, fn, *args: Cx) -> tuple[Cx, ...]:
+    """fn(*args) -> tuple of Cx, evaluated through an SX Function `name` called on the MX args: its
+    C is straight-line code (constants inlined, no loops over sparsity tables), which suits short
+    vectors such as the 1 x N transforms of the fixed-kernel law."""
+    sym, syms = [], []
+
+    def part(p, tag: str):
+        return None if p is None else ca.SX.sym(tag, *p.shape)
+
+    for k, a in enumerate(args):
+        c = Cx(part(a.re, f"a{k}_re"), part(a.im, f"a{k}_im"))
+        sym.append(c)
+        syms += [p for p in (c.re, c.im) if p is not None]
+    outs = fn(*sym)
+    flat = [p for o in outs for p in (o.re, o.im) if p is not None]
+    f = ca.Function(name, syms, [ca.densify(p) for p in flat])
+    it = iter(f.call([p for a in args for p in (a.re, a.im) if p is not None]))
+    return tuple(Cx(None if o.re is None else next(it), None if o.im is None else next(it)) for o in outs)
