@@ -7,7 +7,9 @@ One run prints, for the design's M x N two-field controller:
   -O3 -funroll-loops and -O3 -march=native (strict flags);
 * microseconds per call of the full step (`bench`, at each level), of the control law alone, and of
   the control law with its kernels fixed at the initial estimate (`control_law_fixed`);
-* the floor: the law's inputs read once with one multiply-add each (benchmarks/read_floor.c);
+* the floor: the law's inputs read once with one multiply-add each (benchmarks/read_floor.c), and
+  the arithmetic floor: the best measured multiply-add rate of a product (benchmarks/mac_floor.c)
+  times the multiply-adds of each graph's products;
 * the CasADi MX Function called from Python (plain call, and through `Function.buffer()`), and
   the compiled library called from Python the same two ways;
 * a naive dense evaluation of the paper's (equ-disU) in numpy: for every new Dh the kernel tables
@@ -349,6 +351,27 @@ def main(argv=None) -> dict:
         res["floor"] = {"entries": n_in, "us": float(re.search(r"us_per_pass ([0-9.eE+-]+)", out).group(1))}
         print(f"floor: {n_in} input entries read once, one multiply-add each: {res['floor']['us']:.2f} us")
 
+        # ---- the arithmetic floor: the best multiply-add rate of a product (benchmarks/mac_floor.c)
+        res["mac_floor"] = {}
+        for opt in ("-O3", "-O3 -march=native"):
+            exe = tmp / "mac_floor"
+            subprocess.run(
+                [*cc, *codegen.STRICT_FLAGS, *opt.split(), str(ROOT / "benchmarks" / "mac_floor.c"), "-o", str(exe)],
+                check=True,
+                capture_output=True,
+            )
+            runs = [subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout for _ in range(3)]
+            ns = min(float(re.search(r"ns_per_mac ([0-9.eE+-]+)", o).group(1)) for o in runs)
+            res["mac_floor"][opt] = {
+                "ns_per_mac": ns,
+                **{f"{w}_us": res["census"][w]["macs"] * ns * 1e-3 for w in ("step", "law", "law_fixed")},
+            }
+            f = res["mac_floor"][opt]
+            print(
+                f"arithmetic floor {opt}: {ns:.3f} ns per multiply-add; the products alone need "
+                f"step {f['step_us']:.0f} us, law {f['law_us']:.1f} us"
+            )
+
         # ---- called from Python
         dm_args = [ca.DM(a) for a in args]
         t = {
@@ -524,6 +547,12 @@ def markdown(res: dict) -> str:
         + "`benchmarks/read_floor.c`, -O3) "
         + f"| {res['floor']['us']:.1f} us | |",
         f"| full step <= {TARGETS['step_us']:g} us | {step_us:.1f} us | {_met(step_us <= TARGETS['step_us'])} |",
+        *[
+            f"| (arithmetic floor {opt}: {f['ns_per_mac']:.3f} ns per multiply-add, `benchmarks/mac_floor.c`; "
+            + f"the products alone: step {res['census']['step']['macs'] / 1e6:.2f} M -> {f['step_us']:.0f} us, "
+            + f"law {res['census']['law']['macs'] / 1e6:.3f} M -> {f['law_us']:.1f} us) | | |"
+            for opt, f in res["mac_floor"].items()
+        ],
         f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C law (like for like: both compute U) "
         + f"| {ratios['naive / C law']:.1f}x | {_met(ratios['naive / C law'] >= TARGETS['naive_ratio'])} |",
         f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C full step (U and the update law) "

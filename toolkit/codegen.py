@@ -412,6 +412,7 @@ def generate(
             strict_flags=" ".join(STRICT_FLAGS),
             opt=DEFAULT_OPT,
             c_bytes=len(c_text.encode()),
+            c_loops=sorted(set(re.findall(r"/\* (fx_\w+):", c_text))),
             inputs=io(False, fn.name_in()),
             outputs=io(True, fn.name_out()),
             w_bytes=8 * work["sz_w"] + 8 * work["sz_iw"],

@@ -22,6 +22,7 @@ from .operators import (
     const,
     convolve,
     dense_as_sparse,
+    flush_tiny,
     mass_matrix,
     powers,
     psi_matrix,
@@ -192,11 +193,11 @@ class FieldLaw:
         e_sig = (sig * (dhat * d)).exp()  # I x 1
         E_full = powers(e_sig, K)  # I x (K+1)
         mask = ca.sparsify(ca.DM(self.mode_mask))
-        E = E_full.map(lambda x: x * mask)  # terms below tol at every Dh >= D_lo dropped
+        E = flush_tiny(E_full.map(lambda x: x * mask))  # terms below tol at every Dh >= D_lo dropped
         e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
-        Fu = powers(Cx(e_mu), K).re  # U x (K+1)
+        Fu = flush_tiny(powers(Cx(e_mu), K)).re  # U x (K+1)
         Z = (Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))) * (dhat * d)  # U x I
-        eZ = Cx(e_mu) @ e_sig.T()  # e^Z, separable
+        eZ = flush_tiny(Cx(e_mu) @ e_sig.T())  # e^Z, separable
         p0, p1 = psi_matrix(Z, eZ, self.small_pairs)
         rowcoef = const(ser.input_gain * ser.gain * d).T()  # c_l Delta
         ones = Cx(ca.DM.ones(U, 1))

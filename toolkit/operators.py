@@ -89,6 +89,19 @@ def powers(base: Cx, K: int) -> Cx:
     return Cx(re, im)
 
 
+#: Values below this are set to zero by `flush_tiny` (well above the subnormal range, 2.2e-308).
+TINY = 1e-290
+
+
+def flush_tiny(x: Cx) -> Cx:
+    """x with every part below TINY in magnitude set to zero.  The exponentials of the kernels
+    underflow at large Dh (exp(Dh sigma_l s) for sigma_l ~ -1e4); a product with a subnormal
+    number takes a microcode assist of about 100 cycles on x86, and a term below 1e-290 cannot
+    reach the output unless another factor exceeds 1e274, past overflow detection."""
+    keep = lambda p: None if p is None else p * (ca.fabs(p) >= TINY)
+    return Cx(keep(x.re), keep(x.im))
+
+
 def psi_matrix(Z: Cx, eZ: Cx, small: np.ndarray) -> tuple[Cx, Cx]:
     """psi0, psi1 elementwise: closed forms everywhere, the guarded version (series.psi_function)
     on the entries that can be small."""
