@@ -530,6 +530,8 @@ def markdown(res: dict) -> str:
     ]
     for which in ("step", "law", "law_fixed"):
         c = res["census"][which]
+        if which == "law_fixed":
+            which = "law_fixed (the plain CasADi graph; its C has C loops and straight-line FFTs instead)"
         top = "; ".join(f"`{k}` x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
         calls = ", ".join(f"`{k}` x{v}" for k, v in c["calls"].items())
         lines.append(

@@ -38,13 +38,24 @@ def _compiled(fn: ca.Function, tmp_path) -> ca.Function:
     return ca.external(fn.name(), str(lib))
 
 
-def _reduction_function(ops, R: int, C: int, cols: int, w: np.ndarray, W: np.ndarray) -> ca.Function:
-    """(X_re, X_im) -> (w^T X, sum_i W_ij X_ij) through `ops`, complex constants."""
+def _reduction_function(ops, w: np.ndarray, W: np.ndarray, ref: np.ndarray) -> ca.Function:
+    """(X_re, X_im) -> (w^T (X - ref), sum_i W_ij X_ij) through `ops`, complex constants."""
+    R, C = ref.shape
     xr, xi = ca.MX.sym("xr", R, C), ca.MX.sym("xi", R, C)
     X = Cx(xr, xi)
-    a = ops.column_dots(Cx(ca.DM(w.real), ca.DM(w.imag)), X)
+    a = ops.column_dots(Cx(ca.DM(w.real), ca.DM(w.imag)), X, Cx(ca.DM(ref.real), ca.DM(ref.imag)))
     b = ops.weighted_column_sums(Cx(ca.DM(W.real), ca.DM(W.imag)), X)
     return ca.Function("reductions", [xr, xi], [a.re, a.im, b.re, b.im])
+
+
+def _case(R: int, C: int, cols: int):
+    rng = np.random.default_rng(R * 100 + C)
+    w = rng.standard_normal(R) + 1j * rng.standard_normal(R)
+    if R > 2:
+        w[[0, -1]] = 0.0  # zero gain on the end rows (the leader rings): the loop skips them
+    W = rng.standard_normal((R, cols)) + 1j * rng.standard_normal((R, cols))
+    ref = rng.standard_normal((R, C)) + 1j * rng.standard_normal((R, C))
+    return rng, w, W, ref
 
 
 @needs_cc
@@ -52,24 +63,40 @@ def _reduction_function(ops, R: int, C: int, cols: int, w: np.ndarray, W: np.nda
 def test_c_reductions_match_casadi(R, C, cols, tmp_path):
     """Complex gains (each complex reduction is four real C loops), lengths below, at and above
     the four-way split, a real field's leading columns: C = plain CasADi to 1e-14 relative."""
-    rng = np.random.default_rng(R * 100 + C)
-    w = rng.standard_normal(R) + 1j * rng.standard_normal(R)
-    W = rng.standard_normal((R, cols)) + 1j * rng.standard_normal((R, cols))
-    ref = _reduction_function(Reductions, R, C, cols, w, W)
-    lib = _compiled(_reduction_function(CReductions, R, C, cols, w, W), tmp_path)
+    rng, w, W, ref = _case(R, C, cols)
+    plain = _reduction_function(Reductions, w, W, ref)
+    lib = _compiled(_reduction_function(CReductions, w, W, ref), tmp_path)
     for _ in range(20):
         X = [rng.standard_normal((R, C)) * 10.0 ** rng.uniform(-3, 3) for _ in range(2)]
-        for a, b in zip(ref(*X), lib(*X)):
+        for a, b in zip(plain(*X), lib(*X)):
             a, b = np.asarray(a), np.asarray(b)
             assert a.shape == b.shape
             assert np.max(np.abs(a - b)) <= 1e-14 * np.max(np.abs(a))
-    exact = np.asarray(lib(np.ones((R, C)), np.zeros((R, C)))[0]).ravel()
-    np.testing.assert_allclose(exact, np.full(C, w.real.sum()), rtol=1e-14)
+    ones = np.asarray(lib(ref.real + 1.0, ref.imag)[0]).ravel()
+    np.testing.assert_allclose(ones, np.full(C, w.real.sum()), rtol=1e-14)
+
+
+@needs_cc
+def test_ring_sum_is_exact_at_the_reference(tmp_path):
+    """Gains of 1e30 with both signs (the paper's kernels reach 1e35): at X = ref the centred ring
+    sum is exactly zero, and 1e-9 away it is accurate to 1e-14 relative; the uncentred form
+    w^T X - w^T ref loses about nine digits to cancellation there."""
+    rng, w, W, ref = _case(51, 50, 26)
+    w = w * 1e30
+    lib = _compiled(_reduction_function(CReductions, w, W, ref), tmp_path)
+    at = [np.asarray(v) for v in lib(ref.real, ref.imag)]
+    assert np.all(at[0] == 0) and np.all(at[1] == 0)
+    d = 1e-9 * (rng.standard_normal(ref.shape) + 1j * rng.standard_normal(ref.shape))
+    near = [np.asarray(v).ravel() for v in lib((ref + d).real, (ref + d).imag)]
+    exact = w @ ((ref + d) - ref)  # numpy, centred the same way: differences of nearby numbers are exact
+    assert np.max(np.abs(near[0] + 1j * near[1] - exact)) <= 1e-14 * np.max(np.abs(exact))
+    uncentred = w @ (ref + d) - w @ ref  # what centring avoids: about 9 of 16 digits lost
+    assert np.max(np.abs(uncentred - exact)) > 1e-10 * np.max(np.abs(exact))
 
 
 def test_c_reductions_have_no_python_evaluation():
     """The C loops exist for code generation only: evaluating them says so instead of guessing."""
-    fn = _reduction_function(CReductions, 4, 2, 2, np.ones(4, complex), np.ones((4, 2), complex))
+    fn = _reduction_function(CReductions, np.ones(4, complex), np.ones((4, 2), complex), np.ones((4, 2), complex))
     with pytest.raises(RuntimeError, match="eval"):
         fn(np.ones((4, 2)), np.ones((4, 2)))
 

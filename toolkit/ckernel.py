@@ -23,6 +23,7 @@ from __future__ import annotations
 from functools import cache
 
 import casadi as ca
+import numpy as np
 
 from .cx import Cx
 
@@ -34,6 +35,14 @@ _DOT4 = """
       for (l = 0; l < 4; ++l) s[l] += a[i + l] * b[i + l];
     for (; i < {R}; ++i) s[0] += a[i] * b[i];
     dots[j] = (s[0] + s[2]) + (s[1] + s[3]);"""
+
+
+_CDOT4 = """
+      s[0] = s[1] = s[2] = s[3] = 0;
+      for (i = {r0}; i + 4 <= {r1}; i += 4)
+        for (l = 0; l < 4; ++l) s[l] += b[i + l] * ({xl} - c[i + l]);
+      for (; i < {r1}; ++i) s[0] += b[i] * ({xi} - c[i]);
+      dots[j] = (s[0] + s[2]) + (s[1] + s[3]);"""
 
 
 def _body(R: int, C: int, weight_step: str) -> str:
@@ -49,12 +58,25 @@ def _body(R: int, C: int, weight_step: str) -> str:
 
 
 @cache
-def column_dots_c(R: int, C: int) -> ca.Function:
-    """fx_coldot_RxC(gain[R], data[R x C]) -> dots[1 x C]: dots_j = sum_i gain_i data_ij (one weight vector
-    for every column: the ring sums G1w^T u of the fixed-kernel law)."""
-    sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C)]
+def column_dots_c(R: int, C: int, r0: int = 0, r1: int | None = None) -> ca.Function:
+    """fx_coldot_RxC_r0_r1(gain[R], data[R x C], ref[R x C]) -> dots[1 x C]: dots_j =
+    sum_{r0 <= i < r1} gain_i (data_ij - ref_ij), the reference subtracted first (the ring sums
+    G1w^T (u - ubar) of the fixed-kernel law; rows outside [r0, r1) have zero gain)."""
+    r1 = R if r1 is None else r1
+    if not 0 <= r0 < r1 <= R:
+        raise ValueError(f"need 0 <= r0 < r1 <= {R}, got r0 = {r0}, r1 = {r1}")
+    body = (
+        "  casadi_int i, j, l;\n  casadi_real s[4];\n  const casadi_real *a, *b, *c;\n  if (!dots) return 0;\n"
+        f"  for (j = 0; j < {C}; ++j) {{\n    b = gain; c = ref + j * {R};\n"
+        f"    if (data) {{\n      a = data + j * {R};"
+        + _CDOT4.format(r0=r0, r1=r1, xl="a[i + l]", xi="a[i]")
+        + "\n    } else {  /* a null input is all zeros */"
+        + _CDOT4.format(r0=r0, r1=r1, xl="0", xi="0")
+        + "\n    }\n  }\n  return 0;\n"
+    )
+    sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, C)]
     return ca.Function.jit(
-        f"fx_coldot_{R}x{C}", _body(R, C, ""), ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS
+        f"fx_coldot_{R}x{C}_{r0}_{r1}", body, ["gain", "data", "ref"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS
     )
 
 
@@ -88,33 +110,74 @@ def _bilinear(op, a: Cx, b: Cx) -> Cx:
     return Cx(add(rr, None if ii is None else -ii), add(ri, ir))
 
 
+def _support(w: Cx) -> tuple[int, int]:
+    """[r0, r1): the rows between the first and the last nonzero gain (the loops skip the rest)."""
+    parts = [np.asarray(ca.DM(p)).ravel() for p in (w.re, w.im) if p is not None]
+    rows = np.flatnonzero(np.any(np.vstack(parts) != 0, axis=0)) if parts else np.array([], dtype=int)
+    return (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 1)
+
+
+def _lanes(r0: int, r1: int) -> list[list[int]]:
+    """The rows each of the C loops' four partial sums takes, in its order: s[l] gets r0 + l,
+    r0 + l + 4, ... while a whole group of four fits, and s[0] then the remaining rows."""
+    m = (r1 - r0) // 4
+    lanes = [[r0 + 4 * q + lane for q in range(m)] for lane in range(4)]
+    lanes[0] += list(range(r0 + 4 * m, r1))
+    return lanes
+
+
+def _four_way(partial, r0: int, r1: int) -> ca.MX:
+    """(s0 + s2) + (s1 + s3) with s_l = partial(rows of lane l), the C loops' order exactly."""
+    s = [partial(rows) if rows else None for rows in _lanes(r0, r1)]
+    add = lambda a, b: b if a is None else (a if b is None else a + b)
+    return add(add(s[0], s[2]), add(s[1], s[3]))
+
+
 class Reductions:
-    """The two reductions as plain CasADi operations (evaluable; the reference)."""
+    """The two reductions as plain CasADi operations, evaluable, in the C loops' order of
+    additions (four partial sums, `_lanes`): the generated C and this reference agree bit for bit,
+    and an ill-conditioned sum (the paper's kernels cancel in up to five digits) does not make
+    the two differ."""
 
     @staticmethod
-    def column_dots(w: Cx, X: Cx) -> Cx:
-        """w^T X (1 x C) for a constant column w (R)."""
-        return _bilinear(lambda p, q: ca.mtimes(p.T, q), w, X)
+    def column_dots(w: Cx, X: Cx, ref: Cx) -> Cx:
+        """w^T (X - ref) (1 x C) for a constant column w (R) and a constant ref (R x C)."""
+        r0, r1 = _support(w)
+
+        def op(p, q):
+            return _four_way(lambda rows: ca.mtimes(p[rows, :].T, q[rows, :]), r0, r1)
+
+        return _bilinear(op, w, X - ref)
 
     @staticmethod
     def weighted_column_sums(W: Cx, X: Cx) -> Cx:
         """sum_i W_ij X_ij (1 x cols) over the first cols = W.shape[1] columns of X."""
-        cols = (W.re if W.re is not None else W.im).shape[1]
+        R, cols = (W.re if W.re is not None else W.im).shape
         take = lambda q: q if q.shape[1] == cols else q[:, :cols]
-        return _bilinear(lambda p, q: ca.sum1(p * take(q)), W, X)
+
+        def op(p, q):
+            return _four_way(lambda rows: ca.sum1(p[rows, :] * take(q)[rows, :]), 0, R)
+
+        return _bilinear(op, W, X)
 
 
 class CReductions:
     """The same reductions through the C bodies above (code generation only)."""
 
     @staticmethod
-    def column_dots(w: Cx, X: Cx) -> Cx:
-        """w^T X (1 x C) for a constant column w (R)."""
+    def column_dots(w: Cx, X: Cx, ref: Cx) -> Cx:
+        """w^T (X - ref) (1 x C) for a constant column w (R) and a constant ref (R x C): each real
+        part of X - ref is subtracted inside the loop (nothing copied)."""
+        r0, r1 = _support(w)
 
         def op(p, q):
-            return column_dots_c(*q.shape)(ca.densify(p), q)
+            data, cref = q
+            R, C = cref.shape
+            return column_dots_c(R, C, r0, r1)(ca.densify(p), ca.DM.zeros(R, C) if data is None else data, cref)
 
-        return _bilinear(op, w, X)
+        zero = lambda x: ca.DM.zeros(*X.re.shape) if x is None else ca.densify(ca.DM(x))
+        parts = Cx((X.re, zero(ref.re)), None if X.im is None and ref.im is None else (X.im, zero(ref.im)))
+        return _bilinear(op, w, parts)
 
     @staticmethod
     def weighted_column_sums(W: Cx, X: Cx) -> Cx:

@@ -206,8 +206,9 @@ class Controller:
             gains = law.fixed_gains(arrays, dh)
             sums = law.fixed_reductions(gains, pos[name], th[name], CReductions if c_loops else Reductions)
             tail = lambda g, hist, law=law, gains=gains: self._leader_values(law, law.fixed_modes(gains, g, hist))
-            # in C, the short transforms of the 1 x N results run best as straight-line code
-            outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums) if c_loops else tail(*sums)
+            # the short transforms of the 1 x N results as straight-line code (fast in C), in the
+            # reference too, so that the two agree bit for bit (ckernel.Reductions)
+            outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums)
         (Pu, Uu), (Pz, Uz) = outs["u"], outs["z"]
         fn = ca.Function(
             "control_law_fixed",

@@ -265,7 +265,7 @@ class FieldLaw:
         W = (dhat * history_weights(A, B)[:, :K] / den[:, None]).T
         G1w = np.zeros(self.M, dtype=complex)  # zero on the leader rings: u enters uncut (no copy)
         G1w[1:-1] = G1.ravel() * self.weights[1:-1]
-        gains = {"G1w": G1w, "offset": G1w @ self.formation, "cg": F[:, K] / den, "W": W}
+        gains = {"G1w": G1w, "cg": F[:, K] / den, "W": W}
         return {k: _flush_subnormal(v) for k, v in gains.items()}
 
     def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> Cx:
@@ -275,11 +275,13 @@ class FieldLaw:
         return self.fixed_modes(gains, *self.fixed_reductions(gains, u, theta_hat, reductions))
 
     def fixed_reductions(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> tuple[Cx, Cx]:
-        """The fixed-kernel law's two reductions: the ring sum G1w^T (u - ubar) (1 x N, physical)
-        and the history sum sum_k W[k, n] vartheta_n(tau_k) (1 x Nm); reductions:
-        `ckernel.Reductions` (plain CasADi) or `ckernel.CReductions` (C loops, code generation)."""
+        """The fixed-kernel law's two reductions: the ring sum G1w^T (u - ubar) (1 x N, physical;
+        ubar subtracted first, as in `phi`: near the formation, G1w^T u - G1w^T ubar would cancel
+        in all digits of kernels up to exp(80)) and the history sum sum_k W[k, n] vartheta_n(tau_k)
+        (1 x Nm); reductions: `ckernel.Reductions` (plain CasADi) or `ckernel.CReductions` (C
+        loops, code generation)."""
         assert np.array_equal(self.used_modes, np.arange(self.Nm))  # a prefix of the columns
-        g = reductions.column_dots(const(gains["G1w"]), u) - const(gains["offset"]).T()
+        g = reductions.column_dots(const(gains["G1w"]), u, const(self.formation))
         return g, reductions.weighted_column_sums(const(gains["W"]), theta_hat)
 
     def fixed_modes(self, gains: dict, g: Cx, history: Cx) -> Cx:
