@@ -48,22 +48,25 @@ def _reduction_function(ops, w: np.ndarray, W: np.ndarray, ref: np.ndarray) -> c
     return ca.Function("reductions", [xr, xi], [a.re, a.im, b.re, b.im])
 
 
-def _case(R: int, C: int, cols: int):
+def _case(R: int, C: int, cols: int, shared: bool = False):
     rng = np.random.default_rng(R * 100 + C)
     w = rng.standard_normal(R) + 1j * rng.standard_normal(R)
     if R > 2:
         w[[0, -1]] = 0.0  # zero gain on the end rows (the leader rings): the loop skips them
     W = rng.standard_normal((R, cols)) + 1j * rng.standard_normal((R, cols))
-    ref = rng.standard_normal((R, C)) + 1j * rng.standard_normal((R, C))
-    return rng, w, W, ref
+    ref = rng.standard_normal((R, 1 if shared else C)) + 1j * rng.standard_normal((R, 1 if shared else C))
+    return rng, w, W, np.repeat(ref, C, axis=1) if shared else ref
 
 
 @needs_cc
-@pytest.mark.parametrize("R,C,cols", [(51, 50, 26), (8, 3, 3), (3, 5, 1), (50, 50, 50)])
-def test_c_reductions_match_casadi(R, C, cols, tmp_path):
+@pytest.mark.parametrize(
+    "R,C,cols,shared", [(51, 50, 26, False), (51, 50, 26, True), (8, 3, 3, False), (3, 5, 1, True), (50, 50, 50, False)]
+)
+def test_c_reductions_match_casadi(R, C, cols, shared, tmp_path):
     """Complex gains (each complex reduction is four real C loops), lengths below, at and above
-    the four-way split, a real field's leading columns: C = plain CasADi to 1e-14 relative."""
-    rng, w, W, ref = _case(R, C, cols)
+    the four-way split, a real field's leading columns, a reference with equal columns (read as
+    one): C = plain CasADi bit for bit (the same order of additions)."""
+    rng, w, W, ref = _case(R, C, cols, shared)
     plain = _reduction_function(Reductions, w, W, ref)
     lib = _compiled(_reduction_function(CReductions, w, W, ref), tmp_path)
     for _ in range(20):
@@ -72,6 +75,7 @@ def test_c_reductions_match_casadi(R, C, cols, tmp_path):
             a, b = np.asarray(a), np.asarray(b)
             assert a.shape == b.shape
             assert np.max(np.abs(a - b)) <= 1e-14 * np.max(np.abs(a))
+            assert np.array_equal(a, b)  # gcc at -O3 keeps the order of the partial sums
     ones = np.asarray(lib(ref.real + 1.0, ref.imag)[0]).ravel()
     np.testing.assert_allclose(ones, np.full(C, w.real.sum()), rtol=1e-14)
 

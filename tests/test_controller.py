@@ -321,3 +321,58 @@ def test_fixed_gain_law_equals_the_law_at_that_estimate(name, kernels):
             assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(a)), 1e-300)
     with pytest.raises(ValueError, match="delay.lower"):
         ctrl.law_fixed_function(dl.upper * 1.01)
+
+
+def _fixed_law_exact(law, gains: dict, pos: np.ndarray, theta: np.ndarray):
+    """Phi_n (n = 0..Nm-1) of the fixed-kernel law in 80-bit arithmetic from the float64 gains,
+    and S_n, the same sums over the magnitudes of their terms (what rounding is relative to)."""
+    L, CL = np.longdouble, np.clongdouble
+    N, Nm = law.N, law.Nm
+    d = pos.astype(CL) - law.formation.astype(CL)
+    g = gains["G1w"].astype(CL) @ d
+    g_abs = np.abs(gains["G1w"]).astype(L) @ np.abs(d)
+    n, j = np.arange(Nm, dtype=L)[:, None], np.arange(N, dtype=L)[None, :]
+    theta0 = -np.pi  # network.theta_grid: theta_j = -pi + 2 pi j / N
+    kern = np.exp(-1j * n * (L(theta0) + 2 * L(np.pi) * j / N)).astype(CL) / N
+    cg = gains["cg"].astype(CL)
+    W = gains["W"].astype(CL)
+    th = theta[:, :Nm].astype(CL)
+    exact = cg * (kern @ g) + (W * th).sum(axis=0)
+    scale = np.abs(cg) * g_abs.sum() / N + (np.abs(W) * np.abs(th)).sum(axis=0)
+    return exact, scale
+
+
+@pytest.mark.parametrize("kernels", ["network", "continuum"])
+def test_fixed_and_recomputed_law_differ_by_rounding_only(kernels):
+    """On the paper's design the position and history parts of Phi can cancel in up to five
+    digits (a real or imaginary part of Phi far below the terms it is summed from), so the
+    fixed-kernel law and the law recomputing its kernels can differ by more than 1e-12 of that
+    part.  Both must be within 200 eps of the magnitude of the terms (S_n) from an 80-bit
+    evaluation of the same map: the difference is the conditioning, not an error."""
+    from tests.test_codegen import random_inputs
+
+    design = load_design(ROOT / "designs" / "paper.toml")
+    ctrl = Controller(design, kernels)
+    dl = design.delay
+    dh = dl.initial_estimate
+    fr = (dh - dl.lower) / (dl.upper - dl.lower)
+    kf = ctrl.kernel_function
+    out = {k: np.asarray(v) for k, v in zip(kf.name_out(), kf(np.array([dh, dh])))}
+    fixed, law_fn = ctrl.law_fixed_function(dh), ctrl.law_function
+    rng = np.random.default_rng(11)
+    eps = np.finfo(float).eps
+    for _ in range(50):
+        args = random_inputs(design, ctrl, rng, rng.uniform(0, 0.5), rng.uniform(-3, 3), (fr, fr), 0.5, law=True)
+        got = {"fixed": [np.asarray(v) for v in fixed(*args[:-1])], "law": [np.asarray(v) for v in law_fn(*args)]}
+        for name, pos, th, (re, im) in (
+            ("u", args[0] + 1j * args[1], args[3] + 1j * args[4], (3, 4)),
+            ("z", args[2] + 0j, args[5] + 1j * args[6], (5, 6)),
+        ):
+            law = ctrl.laws[name]
+            arrays = {k: out[f"{k}_{name}_re"] + 1j * out[f"{k}_{name}_im"] for k in ("A", "B", "G1")}
+            arrays["F"] = out[f"F_{name}"]
+            exact, scale = _fixed_law_exact(law, law.fixed_gains(arrays, dh), pos, th)
+            for which, res in got.items():
+                phi = (res[re] + 1j * res[im]).ravel()[: law.Nm]
+                err = np.abs(phi.astype(np.clongdouble) - exact)
+                assert np.all(err <= 200 * eps * scale), (which, name, float(np.max(err / scale)))

@@ -58,26 +58,28 @@ def _body(R: int, C: int, weight_step: str) -> str:
 
 
 @cache
-def column_dots_c(R: int, C: int, r0: int = 0, r1: int | None = None) -> ca.Function:
-    """fx_coldot_RxC_r0_r1(gain[R], data[R x C], ref[R x C]) -> dots[1 x C]: dots_j =
+def column_dots_c(R: int, C: int, r0: int = 0, r1: int | None = None, shared_ref: bool = False) -> ca.Function:
+    """fx_coldot_RxC_r0_r1[_s](gain[R], data[R x C], ref[R x C]) -> dots[1 x C]: dots_j =
     sum_{r0 <= i < r1} gain_i (data_ij - ref_ij), the reference subtracted first (the ring sums
-    G1w^T (u - ubar) of the fixed-kernel law; rows outside [r0, r1) have zero gain)."""
+    G1w^T (u - ubar) of the fixed-kernel law; rows outside [r0, r1) have zero gain).
+    shared_ref: ref is one column (R), the same for every j (a formation that does not depend on
+    theta, as z of a cylinder), read from L1 instead of once per entry."""
     r1 = R if r1 is None else r1
     if not 0 <= r0 < r1 <= R:
         raise ValueError(f"need 0 <= r0 < r1 <= {R}, got r0 = {r0}, r1 = {r1}")
+    ref_col = "ref" if shared_ref else f"ref + j * {R}"
     body = (
         "  casadi_int i, j, l;\n  casadi_real s[4];\n  const casadi_real *a, *b, *c;\n  if (!dots) return 0;\n"
-        f"  for (j = 0; j < {C}; ++j) {{\n    b = gain; c = ref + j * {R};\n"
+        f"  for (j = 0; j < {C}; ++j) {{\n    b = gain; c = {ref_col};\n"
         f"    if (data) {{\n      a = data + j * {R};"
         + _CDOT4.format(r0=r0, r1=r1, xl="a[i + l]", xi="a[i]")
         + "\n    } else {  /* a null input is all zeros */"
         + _CDOT4.format(r0=r0, r1=r1, xl="0", xi="0")
         + "\n    }\n  }\n  return 0;\n"
     )
-    sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, C)]
-    return ca.Function.jit(
-        f"fx_coldot_{R}x{C}_{r0}_{r1}", body, ["gain", "data", "ref"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS
-    )
+    sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, 1 if shared_ref else C)]
+    name = f"fx_coldot_{R}x{C}_{r0}_{r1}" + ("_s" if shared_ref else "")
+    return ca.Function.jit(name, body, ["gain", "data", "ref"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS)
 
 
 @cache
@@ -173,7 +175,10 @@ class CReductions:
         def op(p, q):
             data, cref = q
             R, C = cref.shape
-            return column_dots_c(R, C, r0, r1)(ca.densify(p), ca.DM.zeros(R, C) if data is None else data, cref)
+            ref_np = np.asarray(cref)
+            shared = bool(np.all(ref_np == ref_np[:, :1]))
+            fn = column_dots_c(R, C, r0, r1, shared)
+            return fn(ca.densify(p), ca.DM.zeros(R, C) if data is None else data, cref[:, 0] if shared else cref)
 
         zero = lambda x: ca.DM.zeros(*X.re.shape) if x is None else ca.densify(ca.DM(x))
         parts = Cx((X.re, zero(ref.re)), None if X.im is None and ref.im is None else (X.im, zero(ref.im)))
