@@ -7,10 +7,11 @@ or, for a one-row left factor, loop over the right factor's entries one scalar a
 per-mode weighted sums over the actuator history.  Here each is a `casadi.Function.jit` whose C
 body sums with four partial sums (which gcc turns into SIMD), created with
 `jit=False, buffered=False`: CasADi's `CodeGenerator` copies the body into the generated file
-and passes the arrays by pointer; nothing is compiled at construction, and the Function has no
-numerical evaluation in Python.  The reference stays the plain CasADi graph
-(`Reductions()` below): the compiled C is checked against it (tests/test_codegen.py); the sums
-are reassociated, so the two agree to rounding, not bitwise.
+and passes the arrays by pointer; nothing is compiled at construction, and such a Function has
+no numerical evaluation in Python.  `Reductions` is the same arithmetic in plain CasADi
+operations, in the same order of additions: the uncompiled Function built with it is the
+reference, and the compiled C equals it bit for bit (tests/test_ckernel.py,
+tests/test_codegen.py).
 
 Both reductions take the data as a dense R x C matrix (column-major, as CasADi stores it) and a
 constant; the data pointer may be null (CasADi's convention for an all-zero input).
@@ -29,32 +30,39 @@ from .cx import Cx
 
 __all__ = ["CReductions", "Reductions", "column_dots_c", "straight_line", "weighted_column_sums_c"]
 
-_DOT4 = """
-    s[0] = s[1] = s[2] = s[3] = 0;
-    for (i = 0; i + 4 <= {R}; i += 4)
-      for (l = 0; l < 4; ++l) s[l] += a[i + l] * b[i + l];
-    for (; i < {R}; ++i) s[0] += a[i] * b[i];
-    dots[j] = (s[0] + s[2]) + (s[1] + s[3]);"""
-
-
-_CDOT4 = """
-      s[0] = s[1] = s[2] = s[3] = 0;
-      for (i = {r0}; i + 4 <= {r1}; i += 4)
-        for (l = 0; l < 4; ++l) s[l] += b[i + l] * ({xl} - c[i + l]);
-      for (; i < {r1}; ++i) s[0] += b[i] * ({xi} - c[i]);
-      dots[j] = (s[0] + s[2]) + (s[1] + s[3]);"""
-
-
-def _body(R: int, C: int, weight_step: str) -> str:
-    """Four partial sums in an array (s[l], l = 0..3): the form gcc's SLP vectoriser turns into
-    two-lane SSE2 products at -O3 (four named scalars are not vectorised once the loop is unrolled)."""
+def _loop_body(R: int, C: int, r0: int, r1: int, gain_per_column: bool, ref: str | None) -> str:
+    """C body: for every column j, dots[j] = sum over rows r0..r1-1 of gain_i (data[i, j] -
+    ref[i, j]) (ref "columns"), of gain_i (data[i, j] - ref[i]) (ref "shared": one column for
+    every j), or of data[i, j] gain[i, j] (ref None, a gain per column).  Four partial sums in an
+    array (s[l], l = 0..3, take rows r0 + l, r0 + l + 4, ...; the rest goes into s[0]; then
+    (s0 + s2) + (s1 + s3)): the form gcc's SLP vectoriser turns into two-lane SSE2 arithmetic at
+    -O3, and the order `Reductions` reproduces.  A null data pointer reads as zeros.  (Two data
+    parts through one loop, sharing the gain's loads, made gcc spill the sums: twice as slow.)"""
+    term = "b[{k}] * (a[{k}] - c[{k}])" if ref is not None else "a[{k}] * b[{k}]"
+    ref_line = {"columns": f"    c = ref + j * {R};\n", "shared": "    c = ref;\n", None: ""}[ref]
     return (
-        "  casadi_int i, j, l;\n  casadi_real s[4];\n  const casadi_real *a, *b;\n  if (!dots) return 0;\n"
-        f"  if (!data) {{ for (j = 0; j < {C}; ++j) dots[j] = 0; return 0; }}\n"
-        f"  for (j = 0; j < {C}; ++j) {{\n    a = data + j * {R}; b = gain{weight_step};"
-        + _DOT4.format(R=R)
-        + "\n  }\n  return 0;\n"
+        "  casadi_int i, j, l;\n"
+        f"  static const casadi_real zeros[{R}] = {{0}};\n"
+        f"  casadi_real s[4];\n  const casadi_real *a, *b{', *c' if ref else ''};\n"
+        "  if (!dots) return 0;\n"
+        f"  for (j = 0; j < {C}; ++j) {{\n"
+        f"    b = gain{f' + j * {R}' if gain_per_column else ''};\n"
+        f"    a = data ? data + j * {R} : zeros;\n"
+        + ref_line
+        + "    s[0] = s[1] = s[2] = s[3] = 0;\n"
+        f"    for (i = {r0}; i + 4 <= {r1}; i += 4)\n"
+        f"      for (l = 0; l < 4; ++l) s[l] += {term.format(k='i + l')};\n"
+        f"    for (; i < {r1}; ++i) s[0] += {term.format(k='i')};\n"
+        "    dots[j] = (s[0] + s[2]) + (s[1] + s[3]);\n"
+        "  }\n  return 0;\n"
     )
+
+
+def _check_rows(R: int, r0: int, r1: int | None) -> int:
+    r1 = R if r1 is None else r1
+    if not 0 <= r0 < r1 <= R:
+        raise ValueError(f"need 0 <= r0 < r1 <= {R}, got r0 = {r0}, r1 = {r1}")
+    return r1
 
 
 @cache
@@ -63,20 +71,9 @@ def column_dots_c(R: int, C: int, r0: int = 0, r1: int | None = None, shared_ref
     sum_{r0 <= i < r1} gain_i (data_ij - ref_ij), the reference subtracted first (the ring sums
     G1w^T (u - ubar) of the fixed-kernel law; rows outside [r0, r1) have zero gain).
     shared_ref: ref is one column (R), the same for every j (a formation that does not depend on
-    theta, as z of a cylinder), read from L1 instead of once per entry."""
-    r1 = R if r1 is None else r1
-    if not 0 <= r0 < r1 <= R:
-        raise ValueError(f"need 0 <= r0 < r1 <= {R}, got r0 = {r0}, r1 = {r1}")
-    ref_col = "ref" if shared_ref else f"ref + j * {R}"
-    body = (
-        "  casadi_int i, j, l;\n  casadi_real s[4];\n  const casadi_real *a, *b, *c;\n  if (!dots) return 0;\n"
-        f"  for (j = 0; j < {C}; ++j) {{\n    b = gain; c = {ref_col};\n"
-        f"    if (data) {{\n      a = data + j * {R};"
-        + _CDOT4.format(r0=r0, r1=r1, xl="a[i + l]", xi="a[i]")
-        + "\n    } else {  /* a null input is all zeros */"
-        + _CDOT4.format(r0=r0, r1=r1, xl="0", xi="0")
-        + "\n    }\n  }\n  return 0;\n"
-    )
+    theta, as z of a cylinder)."""
+    r1 = _check_rows(R, r0, r1)
+    body = _loop_body(R, C, r0, r1, False, "shared" if shared_ref else "columns")
     sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, 1 if shared_ref else C)]
     name = f"fx_coldot_{R}x{C}_{r0}_{r1}" + ("_s" if shared_ref else "")
     return ca.Function.jit(name, body, ["gain", "data", "ref"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS)
@@ -85,19 +82,14 @@ def column_dots_c(R: int, C: int, r0: int = 0, r1: int | None = None, shared_ref
 @cache
 def weighted_column_sums_c(R: int, C: int, cols: int) -> ca.Function:
     """fx_wsum_RxC_cols(gain[R x cols], data[R x C]) -> dots[1 x cols]: dots_j = sum_i gain_ij
-    data_ij over the first `cols` columns of data (the weighted history sum of the fixed-kernel law, whose real field
-    reads modes 0..N/2, the leading columns)."""
+    data_ij over the first `cols` columns of data (the weighted history sum of the fixed-kernel
+    law, whose real field reads modes 0..N/2, the leading columns)."""
     if not 0 < cols <= C:
         raise ValueError(f"cols must be in 1..{C}, got {cols}")
+    body = _loop_body(R, cols, 0, R, True, None)
     sp = [ca.Sparsity.dense(R, cols), ca.Sparsity.dense(R, C)]
     return ca.Function.jit(
-        f"fx_wsum_{R}x{C}_{cols}",
-        _body(R, cols, f" + j * {R}"),
-        ["gain", "data"],
-        ["dots"],
-        sp,
-        [ca.Sparsity.dense(1, cols)],
-        _OPTS,
+        f"fx_wsum_{R}x{C}_{cols}", body, ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, cols)], _OPTS
     )
 
 
@@ -164,34 +156,36 @@ class Reductions:
 
 
 class CReductions:
-    """The same reductions through the C bodies above (code generation only)."""
+    """The same reductions through the C loops above (code generation only)."""
 
     @staticmethod
     def column_dots(w: Cx, X: Cx, ref: Cx) -> Cx:
         """w^T (X - ref) (1 x C) for a constant column w (R) and a constant ref (R x C): each real
         part of X - ref is subtracted inside the loop (nothing copied)."""
         r0, r1 = _support(w)
+        R, C = X.re.shape
 
-        def op(p, q):
-            data, cref = q
-            R, C = cref.shape
-            ref_np = np.asarray(cref)
-            shared = bool(np.all(ref_np == ref_np[:, :1]))
-            fn = column_dots_c(R, C, r0, r1, shared)
-            return fn(ca.densify(p), ca.DM.zeros(R, C) if data is None else data, cref[:, 0] if shared else cref)
+        def centred(data, cref):
+            cref = ca.DM.zeros(R, C) if cref is None else ca.densify(ca.DM(cref))
+            shared = bool(np.all(np.asarray(cref) == np.asarray(cref)[:, :1]))
+            return (ca.DM.zeros(R, C) if data is None else data), (cref[:, 0] if shared else cref), shared
 
-        zero = lambda x: ca.DM.zeros(*X.re.shape) if x is None else ca.densify(ca.DM(x))
-        parts = Cx((X.re, zero(ref.re)), None if X.im is None and ref.im is None else (X.im, zero(ref.im)))
-        return _bilinear(op, w, parts)
+        def loop(gain, pair):
+            data, cref, shared = pair
+            return column_dots_c(R, C, r0, r1, shared)(ca.densify(gain), data, cref)
+
+        parts = Cx(centred(X.re, ref.re), None if X.im is None and ref.im is None else centred(X.im, ref.im))
+        return _bilinear(loop, w, parts)
 
     @staticmethod
     def weighted_column_sums(W: Cx, X: Cx) -> Cx:
         """sum_i W_ij X_ij (1 x cols) over the first cols = W.shape[1] columns of X."""
+        R, C = X.re.shape
 
-        def op(p, q):
-            return weighted_column_sums_c(q.shape[0], q.shape[1], p.shape[1])(ca.densify(p), q)
+        def loop(gain, data):
+            return weighted_column_sums_c(R, C, gain.shape[1])(ca.densify(gain), data)
 
-        return _bilinear(op, W, X)
+        return _bilinear(loop, W, X)
 
 
 def straight_line(name: str, fn, *args: Cx) -> tuple[Cx, ...]:
