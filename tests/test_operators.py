@@ -98,3 +98,28 @@ def test_angular_idft_inverts_numpy(N, real_signal):
     a, b = (np.asarray(t) for t in f(c.real[:, :cols], c.imag[:, :cols]))
     ref = from_angular_modes(c, axis=1)
     assert np.abs(a + 1j * b - ref).max() <= 1e-14 * np.abs(c).sum(axis=1).max() * N
+
+
+def test_flush_tiny_zeroes_only_what_cannot_matter():
+    """Parts below operators.TINY (1e-290) become exact zeros, numpy and CasADi alike; everything
+    else, including the sparsity of a masked matrix and signs, is unchanged."""
+    from toolkit.cx import Cx
+    from toolkit.operators import TINY, flush_tiny
+
+    vals = np.array([1e-300, -5e-310, 2 * TINY, -3.0, 0.0, 1e-289, np.inf])
+    want = np.where(np.abs(vals) < TINY, 0.0, vals)
+    np.testing.assert_array_equal(flush_tiny(vals), want)
+    c = np.empty(len(vals), dtype=complex)
+    c.real, c.imag = vals, vals[::-1]  # (vals + 1j * vals would turn inf into nan + inf j)
+    c = flush_tiny(c)
+    np.testing.assert_array_equal(c.real, want)
+    np.testing.assert_array_equal(c.imag, want[::-1])
+    x = ca.MX.sym("x", 3, 3)
+    masked = x * ca.sparsify(ca.DM([[1, 0, 1], [0, 1, 0], [1, 1, 0]]))
+    out = flush_tiny(Cx(masked)).re
+    assert out.sparsity() == masked.sparsity()
+    f = ca.Function("f", [x], [out])
+    data = np.array([[1e-300, 5.0, -1e-295], [7.0, -2e-291, 1.0], [3.0, -1e-320, 9.0]])
+    got = np.asarray(f(data))
+    ref = np.where(np.abs(data) < TINY, 0.0, data) * np.array([[1, 0, 1], [0, 1, 0], [1, 1, 0]])
+    np.testing.assert_array_equal(got, ref)

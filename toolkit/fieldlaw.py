@@ -266,7 +266,7 @@ class FieldLaw:
         G1w = np.zeros(self.M, dtype=complex)  # zero on the leader rings: u enters uncut (no copy)
         G1w[1:-1] = G1.ravel() * self.weights[1:-1]
         gains = {"G1w": G1w, "cg": F[:, K] / den, "W": W}
-        return {k: _flush_subnormal(v) for k, v in gains.items()}
+        return {k: flush_tiny(np.asarray(v, dtype=complex)) for k, v in gains.items()}
 
     def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> Cx:
         """Phi_n (1 x Nm) from `fixed_gains`: the same law as `control_law` with every
@@ -356,17 +356,6 @@ class FieldLaw:
         rate = rate.map(lambda x: ca.reshape(x, self.N, m).T)
         w = const(self.weights[1:-1])
         return rate * (w @ Cx(ca.DM.ones(1, self.N)))
-
-
-def _flush_subnormal(x: np.ndarray) -> np.ndarray:
-    """Subnormal parts (|x| < 2.2e-308) set to zero, as flush-to-zero hardware would: a product
-    with a subnormal constant takes a microcode assist (about 100 cycles on x86), and the change
-    in any sum is below the smallest normal number."""
-    x = np.array(x, dtype=complex)
-    tiny = np.finfo(float).tiny
-    x.real[np.abs(x.real) < tiny] = 0.0
-    x.imag[np.abs(x.imag) < tiny] = 0.0
-    return x
 
 
 def history_weights(A: np.ndarray, B: np.ndarray) -> np.ndarray:

@@ -93,11 +93,17 @@ def powers(base: Cx, K: int) -> Cx:
 TINY = 1e-290
 
 
-def flush_tiny(x: Cx) -> Cx:
-    """x with every part below TINY in magnitude set to zero.  The exponentials of the kernels
-    underflow at large Dh (exp(Dh sigma_l s) for sigma_l ~ -1e4); a product with a subnormal
-    number takes a microcode assist of about 100 cycles on x86, and a term below 1e-290 cannot
-    reach the output unless another factor exceeds 1e274, past overflow detection."""
+def flush_tiny(x):
+    """x (Cx of CasADi expressions, or a numpy array) with every real and imaginary part below
+    TINY in magnitude set to zero.  The exponentials of the kernels underflow at large Dh
+    (exp(Dh sigma_l s) for sigma_l ~ -1e4) and fixed gains reach 1e-312; a product with a
+    subnormal number takes a microcode assist of about 100 cycles on x86, and a term below 1e-290
+    cannot reach an output unless another factor exceeds 1e274, past overflow detection."""
+    if isinstance(x, np.ndarray):
+        out = np.array(x)
+        for part in (out.real, out.imag) if np.iscomplexobj(out) else (out,):
+            part[np.abs(part) < TINY] = 0.0  # in place: no 1j * inf = nan + inf j
+        return out
     keep = lambda p: None if p is None else p * (ca.fabs(p) >= TINY)
     return Cx(keep(x.re), keep(x.im))
 
