@@ -30,6 +30,10 @@ from .cx import Cx
 
 __all__ = ["CReductions", "Reductions", "column_dots_c", "straight_line", "weighted_column_sums_c"]
 
+#: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
+_OPTS = {"jit": False, "buffered": False}
+
+
 def _loop_body(R: int, C: int, r0: int, r1: int, gain_per_column: bool, ref: str | None) -> str:
     """C body: for every column j, dots[j] = sum over rows r0..r1-1 of gain_i (data[i, j] -
     ref[i, j]) (ref "columns"), of gain_i (data[i, j] - ref[i]) (ref "shared": one column for
@@ -91,9 +95,6 @@ def weighted_column_sums_c(R: int, C: int, cols: int) -> ca.Function:
     return ca.Function.jit(
         f"fx_wsum_{R}x{C}_{cols}", body, ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, cols)], _OPTS
     )
-
-
-_OPTS = {"jit": False, "buffered": False}
 
 
 def _bilinear(op, a: Cx, b: Cx) -> Cx:

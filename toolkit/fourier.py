@@ -2,7 +2,8 @@
 real-input DFT as a packed complex FFT of length N/2 (mixed-radix decimation in time) in sparse
 factors, its inverse by the transposed factors, and the maps between half and full spectra.
 Data sit on the left of every product and the constant factors on the right, so that CasADi
-emits its vectorisable dense-times-sparse kernel (docs/controller.md, "Cost").  The convention is
+emits its vectorisable dense-times-sparse kernel (docs/controller.md, "Cost").  A single SX row
+(the fixed-kernel law's 1 x N vectors) instead takes `fft_scalars`, straight-line code.  The convention is
 network.to_angular_modes: v_n = (1/N) sum_j v_j exp(-j n theta_j), theta_j = -pi + 2 pi j / N."""
 
 from __future__ import annotations
@@ -218,11 +219,12 @@ def _times_all(x, factors):
 
 
 def fft_scalars(z, sign: int) -> tuple[list, list]:
-    """Z_k = sum_m z_m exp(sign 2 pi j m k / L) for a list of L complex scalars z = (re, im) (SX or
-    numbers; a part may be 0): mixed-radix decimation in time, prime-length butterflies in the
+    """Z_k = sum_m z_m exp(sign 2 pi j m k / L) for L complex scalars z, given as a pair (list of
+    re, list of im) or a list of (re, im) pairs (SX or numbers; a part may be 0): mixed-radix decimation in time, prime-length butterflies in the
     symmetric form (sums and differences of m and L - m), trivial twiddles (1, -1, +-j) as swaps.
-    About 30 flops per point for L = 50, against 84 multiply-adds per point of `real_dft_factors`;
-    with SX, constant zeros (a real input) fold away."""
+    About 30 operations per complex point for L = 50, against 42 multiply-adds (84 flops) per
+    complex point for two real transforms by `real_dft_factors`; with SX, constant zeros (a real
+    input) fold away."""
     re, im = _fft([(a, b) for a, b in zip(*z)] if isinstance(z, tuple) else list(z), sign)
     return re, im
 
