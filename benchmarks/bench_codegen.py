@@ -31,7 +31,6 @@ import re
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 # Single-threaded BLAS for the numpy baseline (set before numpy loads it): the C is
@@ -41,6 +40,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import casadi as ca
 import numpy as np
+from timing import best_time
 
 from toolkit import codegen
 from toolkit.design import load_design
@@ -54,26 +54,6 @@ FAST = ("-O3 -funroll-loops", "-O3 -march=native", "-O3")  # for the laws; -O3 (
 
 
 # ---------------------------------------------------------------------------- timing
-
-
-def best_time(fn, min_batch: float = 0.05, batches: int = 5) -> float:
-    """Seconds per call: calibrated batches of about min_batch seconds, best of `batches`."""
-    fn()
-    n = 1
-    while True:
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        if time.perf_counter() - t0 > min_batch or n > 1 << 20:
-            break
-        n *= 2
-    best = float("inf")
-    for _ in range(batches):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
 
 
 class Bound:

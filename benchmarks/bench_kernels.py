@@ -17,21 +17,12 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from timing import best_time
 
 from toolkit.controller import Controller
 from toolkit.design import load_design
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _best_of(fn, repeats: int, inner: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / inner)
-    return best
 
 
 def main() -> None:
@@ -73,8 +64,8 @@ def main() -> None:
             for i, name in enumerate(("u", "z")):
                 ctrl.laws[name].kernel_arrays_numpy(float(dhat[i]))
 
-        t_c = _best_of(compiled_call, 5, 2000)
-        t_n = _best_of(numpy_call, 5, 50)
+        t_c = best_time(compiled_call, batches=5, inner=2000)
+        t_n = best_time(numpy_call, batches=5, inner=50)
         arg[:] = dhat
         trigger()
         ref = fn(dhat)
