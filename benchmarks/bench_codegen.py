@@ -6,7 +6,8 @@ One run prints, for the design's M x N two-field controller:
 * the generated C: size, lines, and compile time of the object file at -O1, -O2, -O3,
   -O3 -funroll-loops and -O3 -march=native (strict flags);
 * microseconds per call of the full step (`bench`, at each level), of the control law alone, and of
-  the control law with its kernels fixed at the initial estimate (`control_law_fixed`);
+  the control law with its kernels fixed at the initial estimate (`control_law_fixed`), and the
+  law split in two: its gains at Dh (`controller_gains`) and the law from them (`control_law_gains`);
 * the floor: the law's inputs read once with one multiply-add each (benchmarks/read_floor.c), and
   the arithmetic floor: the best measured multiply-add rate of a product (benchmarks/mac_floor.c)
   times the multiply-adds of each graph's products;
@@ -319,6 +320,24 @@ def main(argv=None) -> dict:
             f"compile {fb.compile_seconds:.2f} s, {fixed_us:.1f} us/call"
         )
 
+        # ---- the law split in two: gains at Dh (off the critical path), the law from them
+        gains_py = codegen.controller_function(design, opts.kernels, "gains")
+        gains_args = [np.asarray(v) for v in gains_py.call([ca.DM(args[7])])]
+        lg_py = codegen.controller_function(design, opts.kernels, "law_gains")
+        for key, function, fargs in (
+            ("gains", "gains", [args[7]]),
+            ("law_gains", "law_gains", args[:-2] + gains_args),
+        ):
+            ggen = codegen.generate(design, tmp / key, opts.kernels, function=function)
+            gv, gb = variants(tmp / key, codegen.controller_function(design, opts.kernels, function), fargs, tmp)
+            res[key] = {"c_bytes": ggen.c_bytes, "compile_s": gb.compile_seconds, "us": gv["-O3"], "variants": gv}
+        res["census"]["gains"], res["census"]["law_gains"] = census(gains_py), census(lg_py)
+        gains_us, lg_us = res["gains"]["us"], res["law_gains"]["us"]
+        print(
+            f"gains at Dh (controller_gains): {res['gains']['c_bytes'] / 1e6:.2f} MB, {gains_us:.1f} us/call; "
+            f"control law from them (control_law_gains): {res['law_gains']['c_bytes'] / 1e6:.2f} MB, {lg_us:.1f} us/call"
+        )
+
         # ---- the floor: read every input once, with a gain of its own (benchmarks/read_floor.c)
         n_in = sum(fixed_py.nnz_in(i) for i in range(fixed_py.n_in()))
         exe = tmp / "read_floor"
@@ -358,6 +377,8 @@ def main(argv=None) -> dict:
             "C step, bench": step_c_us * 1e-6,
             "C law, bench": law_c_us * 1e-6,
             "C law with fixed kernels, bench": fixed_us * 1e-6,
+            "C law from gains, bench": lg_us * 1e-6,
+            "C gains at Dh, bench": gains_us * 1e-6,
             "C step, Python buffer()": best_time(Bound(step_c, args)),
             "C step, Python plain call": best_time(lambda: step_c(*args)),
             "C step, Python call with DM": best_time(lambda: step_c(*dm_args)),
@@ -420,6 +441,8 @@ def main(argv=None) -> dict:
         "naive / C step": nv_t / t["C step, bench"],
         "naive / C law": nv_t / t["C law, bench"],
         "naive / C law with fixed kernels": nv_t / t["C law with fixed kernels, bench"],
+        "naive / C law from gains": nv_t / t["C law from gains, bench"],
+        "naive / (C gains + C law from gains)": nv_t / (t["C gains at Dh, bench"] + t["C law from gains, bench"]),
         "MX buffer / C step": t["MX step, Python buffer()"] / t["C step, bench"],
         "MX plain / C step": t["MX step, Python plain call"] / t["C step, bench"],
     }
@@ -437,6 +460,7 @@ def main(argv=None) -> dict:
     met = {
         f"control law <= {TARGETS['law_us']:g} us": law_c_us <= TARGETS["law_us"],
         f"control law, fixed kernels <= {TARGETS['law_us']:g} us": fixed_us <= TARGETS["law_us"],
+        f"control law from gains <= {TARGETS['law_us']:g} us": lg_us <= TARGETS["law_us"],
         f"full step <= {TARGETS['step_us']:g} us": step_c_us <= TARGETS["step_us"],
         f">= {TARGETS['naive_ratio']:g}x faster than naive (C law)": ratios["naive / C law"]
         >= TARGETS["naive_ratio"],
@@ -444,7 +468,13 @@ def main(argv=None) -> dict:
         >= TARGETS["naive_ratio"],
     }
     res["targets"] = met
-    for which, us_c in (("step", step_c_us), ("law", law_c_us), ("law_fixed", fixed_us)):
+    for which, us_c in (
+        ("step", step_c_us),
+        ("law", law_c_us),
+        ("law_fixed", fixed_us),
+        ("gains", gains_us),
+        ("law_gains", lg_us),
+    ):
         c = res["census"][which]
         c["gmac_per_s"] = c["macs"] / (us_c * 1e-6) / 1e9
         top = ", ".join(f"{k} x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
@@ -483,6 +513,10 @@ def markdown(res: dict) -> str:
         f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s | | |",
         f"| `control_law_fixed` | {res['law_fixed']['c_bytes'] / 1e6:.2f} MB | | | | | "
         + f"{res['law_fixed']['compile_s']:.2f} s | | |",
+        f"| `controller_gains` | {res['gains']['c_bytes'] / 1e6:.2f} MB | | | | | "
+        + f"{res['gains']['compile_s']:.2f} s | | |",
+        f"| `control_law_gains` | {res['law_gains']['c_bytes'] / 1e6:.2f} MB | | | | | "
+        + f"{res['law_gains']['compile_s']:.2f} s | | |",
         "",
         f"Largest constant array in the C: {res['largest_constant']['entries']} entries "
         + f"(max(M, N, K+1)^2 = {res['largest_constant']['bound']}; one gamma_(j,m,l) array of (equ-disU) "
@@ -494,6 +528,8 @@ def markdown(res: dict) -> str:
         f"| control law alone | | | {_cells(law['variants'])} |",
         f"| control law, kernels fixed at Dh = {res['law_fixed']['dhat']:g} | | | "
         + f"{_cells(res['law_fixed']['variants'])} |",
+        f"| control law from gains (`control_law_gains`) | | | {_cells(res['law_gains']['variants'])} |",
+        f"| gains at Dh (`controller_gains`) | | | {_cells(res['gains']['variants'])} |",
         "",
         "| variant | us per call | / C step |",
         "|---|---|---|",
@@ -508,10 +544,10 @@ def markdown(res: dict) -> str:
         + "| rate at the C time | sub-Function calls |",
         "|---|---|---|---|---|",
     ]
-    for which in ("step", "law", "law_fixed"):
+    for which in ("step", "law", "gains", "law_gains", "law_fixed"):
         c = res["census"][which]
-        if which == "law_fixed":
-            which = "law_fixed (the plain CasADi graph; its C has C loops and straight-line FFTs instead)"
+        if which in ("law_fixed", "law_gains"):
+            which += " (the plain CasADi graph; its C has C loops and straight-line FFTs instead)"
         top = "; ".join(f"`{k}` x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
         calls = ", ".join(f"`{k}` x{v}" for k, v in c["calls"].items())
         lines.append(
@@ -525,6 +561,9 @@ def markdown(res: dict) -> str:
         f"| control law <= {TARGETS['law_us']:g} us | {law['us']:.1f} us | {_met(law['us'] <= TARGETS['law_us'])} |",
         f"| control law with fixed kernels (known delay) <= {TARGETS['law_us']:g} us | "
         + f"{res['law_fixed']['us']:.1f} us | {_met(res['law_fixed']['us'] <= TARGETS['law_us'])} |",
+        f"| control law from gains (adaptive; `controller_gains` at {res['gains']['us']:.1f} us per new Dh "
+        + f"off the critical path) <= {TARGETS['law_us']:g} us | {res['law_gains']['us']:.1f} us "
+        + f"| {_met(res['law_gains']['us'] <= TARGETS['law_us'])} |",
         f"| (floor: the law's {res['floor']['entries']} input entries read once, one multiply-add each, "
         + "`benchmarks/read_floor.c`, -O3) "
         + f"| {res['floor']['us']:.1f} us | |",

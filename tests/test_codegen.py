@@ -257,6 +257,33 @@ def test_fixed_gain_law_compiled(which, kernels, tiny, designs, tmp_path):
         assert max(relative_errors(law_py(args), a, fixed_c.fn.name_out()).values()) <= 1e-12
 
 
+@needs_cc
+@pytest.mark.parametrize("which,kernels", [("tiny", "network"), ("paper", "network"), ("complex", "continuum")])
+def test_gains_and_gain_law_compiled(which, kernels, tiny, designs, tmp_path):
+    """controller_gains compiled = Python (1e-12 per output) at random Dh; control_law_gains
+    compiled, fed those gains, = Python bit for bit (C loops, the reference's order), and
+    = control_law at that Dh to rounding."""
+    design = tiny if which == "tiny" else designs[which]
+    ctrl = codegen._controller(design, kernels)
+    for function in ("gains", "law_gains"):
+        codegen.generate(design, tmp_path / function, kernels=kernels, function=function)
+        codegen.build(tmp_path / function, opt="-O1")
+    gains_c, law_c = (Bound(codegen.load(tmp_path / f)) for f in ("gains", "law_gains"))
+    gains_py, law_py = (Bound(codegen.controller_function(design, kernels, f)) for f in ("gains", "law_gains"))
+    recomputing = Bound(codegen.controller_function(design, kernels, "law"))
+    assert (gains_c.fn.name(), law_c.fn.name()) == ("controller_gains", "control_law_gains")
+    assert law_c.fn.name_in()[7:] == gains_c.fn.name_out() == ctrl.gain_names(ctrl.gain_layout)
+    rng = np.random.default_rng(9)
+    for _ in range(40):
+        args = random_inputs(design, ctrl, rng, 0.3, rng.uniform(-2, 2), tuple(rng.uniform(0, 1, 2)), 0.5, law=True)
+        g = gains_py([args[-1]])
+        assert max(relative_errors(g, gains_c([args[-1]]), gains_c.fn.name_out()).values()) <= TOL
+        a = law_py(args[:-1] + g)
+        for x, y in zip(a, law_c(args[:-1] + g)):
+            np.testing.assert_array_equal(x, y)
+        assert max(relative_errors(recomputing(args), a, law_c.fn.name_out()).values()) <= 1e-12
+
+
 # ---------------------------------------------------------------------------- bench program
 
 

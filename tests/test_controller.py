@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -321,6 +322,38 @@ def test_fixed_gain_law_equals_the_law_at_that_estimate(name, kernels):
             assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(a)), 1e-300)
     with pytest.raises(ValueError, match="delay.lower"):
         ctrl.law_fixed_function(dl.upper * 1.01)
+
+
+@pytest.mark.parametrize("name", ["paper", "complex-spiral"])
+@pytest.mark.parametrize("kernels", ["network", "continuum"])
+def test_gain_function_equals_the_numpy_gains(name, kernels):
+    """controller_gains (CasADi, kernel_arrays) = FieldLaw.fixed_gains on kernel_arrays_numpy
+    (numpy, an independent evaluation of the same arrays) at three estimates, relative to each
+    gain's largest entry; the law from those gains = the law with them fixed (1e-13)."""
+    from toolkit import codegen
+
+    design = load_design(ROOT / "designs" / f"{name}.toml")
+    ctrl = Controller(design, kernels)
+    dl = design.delay
+    args = [np.asarray(a) for a in codegen.example_inputs(design, kernels, "law")]
+    for dh in (dl.lower, dl.initial_estimate, 0.6 * dl.lower + 0.4 * dl.upper):
+        got = dict(zip(ctrl.gain_names(ctrl.gain_layout), ctrl.gain_function.call([ca.DM([dh, dh])])))
+        for field, law in ctrl.laws.items():
+            ref = law.fixed_gains(law.kernel_arrays_numpy(dh), dh)
+            for key, value in ref.items():
+                value = np.asarray(value).reshape(-1, order="F")
+                re = np.asarray(got[f"{key}_{field}_re"]).reshape(-1, order="F")
+                im = got.get(f"{key}_{field}_im")
+                c = re + 1j * (0.0 if im is None else np.asarray(im).reshape(-1, order="F"))
+                if im is None:  # a part absent from the layout is zero for every Dh
+                    assert np.max(np.abs(value.imag)) <= 1e-14 * np.max(np.abs(value))
+                assert np.max(np.abs(c - value)) <= 1e-13 * np.max(np.abs(value)), (field, key, dh)
+        gains = [ca.DM(g) for g in ctrl.gain_function.call([ca.DM([dh, dh])])]
+        a = ctrl.law_gains_function()(*args[:-1], *gains)
+        b = ctrl.law_fixed_function(dh)(*args[:-1])
+        for x, y in zip(a, b):  # the fixed law's constants fold into its code: rounding apart
+            x, y = np.asarray(x), np.asarray(y)
+            assert np.max(np.abs(x - y)) <= 1e-13 * np.max(np.abs(y))
 
 
 def _fixed_law_exact(law, gains: dict, pos: np.ndarray, theta: np.ndarray):

@@ -135,9 +135,10 @@ class Reductions:
     the two differ."""
 
     @staticmethod
-    def column_dots(w: Cx, X: Cx, ref: Cx) -> Cx:
-        """w^T (X - ref) (1 x C) for a constant column w (R) and a constant ref (R x C)."""
-        r0, r1 = _support(w)
+    def column_dots(w: Cx, X: Cx, ref: Cx, rows: tuple[int, int] | None = None) -> Cx:
+        """w^T (X - ref) (1 x C) for a column w (R) and a constant ref (R x C), summed over the
+        rows [r0, r1) = rows (default: those between w's first and last nonzero, w constant)."""
+        r0, r1 = rows if rows is not None else _support(w)
 
         def op(p, q):
             return _four_way(lambda rows: ca.mtimes(p[rows, :].T, q[rows, :]), r0, r1)
@@ -160,10 +161,10 @@ class CReductions:
     """The same reductions through the C loops above (code generation only)."""
 
     @staticmethod
-    def column_dots(w: Cx, X: Cx, ref: Cx) -> Cx:
-        """w^T (X - ref) (1 x C) for a constant column w (R) and a constant ref (R x C): each real
-        part of X - ref is subtracted inside the loop (nothing copied)."""
-        r0, r1 = _support(w)
+    def column_dots(w: Cx, X: Cx, ref: Cx, rows: tuple[int, int] | None = None) -> Cx:
+        """w^T (X - ref) (1 x C) as `Reductions.column_dots`: each real part of X - ref is
+        subtracted inside the loop (nothing copied)."""
+        r0, r1 = rows if rows is not None else _support(w)
         R, C = X.re.shape
 
         def centred(data, cref):
@@ -198,6 +199,8 @@ def straight_line(name: str, fn, *args: Cx) -> tuple[Cx, ...]:
     def part(p, tag: str):
         return None if p is None else ca.SX.sym(tag, *p.shape)
 
+    mx = lambda p: p if isinstance(p, ca.MX) else ca.MX(p)  # constants become MX arguments
+    args = [Cx(None if a.re is None else mx(a.re), None if a.im is None else mx(a.im)) for a in args]
     for k, a in enumerate(args):
         c = Cx(part(a.re, f"a{k}_re"), part(a.im, f"a{k}_im"))
         sym.append(c)

@@ -52,7 +52,8 @@ def _size(nbytes: int) -> str:
     default="step",
     show_default=True,
     help="step: control law and update law (controller_step); law: the control law alone "
-    "(control_law); law_fixed: the control law with kernels at delay.initial_estimate (control_law_fixed).",
+    "(control_law); gains: the law's gains at Dh (controller_gains); law_gains: the law from those "
+    "gains (control_law_gains); law_fixed: the law with gains at delay.initial_estimate (control_law_fixed).",
 )
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
 @click.option(

@@ -63,8 +63,15 @@ __all__ = [
     "load",
 ]
 
-#: What can be generated: the full step (default) or the control law alone.
-FUNCTIONS = {"step": "controller_step", "law": "control_law", "law_fixed": "control_law_fixed"}
+#: What can be generated: the full step (default), the control law alone (kernels recomputed from
+#: Dh), the law's gains at Dh, the law from those gains, and the law with gains fixed at one Dh.
+FUNCTIONS = {
+    "step": "controller_step",
+    "law": "control_law",
+    "gains": "controller_gains",
+    "law_gains": "control_law_gains",
+    "law_fixed": "control_law_fixed",
+}
 #: The flags every build uses (the issue's acceptance flags); the optimisation level is separate.
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 DEFAULT_OPT = "-O3"
@@ -95,7 +102,23 @@ _IO_DOC = {
     "tau": "update-law drive [tau_u, tau_z] (equ-tau)",
     "dhat_next": "estimates after one projected update step, clipped to [D_lo, D_hi] (equ-law1)-(equ-law2)",
 }
+_GAIN_DOC = {
+    "G1w": "ring-sum gain of {f} per ring (zero on the leader rings): Phi_n takes cg_n DFT_n of "
+    "G1w^T ({f} - formation)",
+    "cg": "gain of the ring sum's angular mode n (numpy FFT order{half})",
+    "W": "gain of the actuator history: Phi_n takes sum_k W[k, n] vt_{f}(tau_k)",
+}
 _BUILD_OUTPUTS = ("{f}.o", "lib{f}.so", "lib{f}.a", "bench")
+
+
+def _io_doc(name: str) -> str:
+    """The README's description of an input or output, gains included (`Controller.gain_layout`)."""
+    if name in _IO_DOC:
+        return _IO_DOC[name]
+    key, field, part = name.split("_")
+    half = ", modes 0..N/2 of the real field" if field == "z" else ""
+    text = _GAIN_DOC[key].format(f=field, half=half)
+    return f"{text} ({'real' if part == 're' else 'imaginary'} part; from controller_gains at the current Dh)"
 
 
 class CodegenError(RuntimeError):
@@ -165,7 +188,12 @@ def _what(function: str, design: Design) -> str:
     if function == "law_fixed":
         dh = design.delay.initial_estimate
         return f"control law for a known delay, its kernels fixed at Dh = {dh:g} (delay.initial_estimate)"
-    return "controller step (control law and update law)" if function == "step" else "control law"
+    return {
+        "step": "controller step (control law and update law)",
+        "law": "control law",
+        "gains": "gains of the control law at the current delay estimate",
+        "law_gains": "control law from gains computed beforehand (controller_gains)",
+    }[function]
 
 
 def _function_name(function: str) -> str:
@@ -176,20 +204,25 @@ def _function_name(function: str) -> str:
 
 def controller_function(design: Design, kernels: str = "network", function: str = "step") -> ca.Function:
     """The uncompiled CasADi Function `controller_step` (`control_law` for function="law",
-    `control_law_fixed` for "law_fixed": kernels at delay.initial_estimate), with the same name and
-    signature as the compiled library."""
+    `controller_gains` for "gains", `control_law_gains` for "law_gains", `control_law_fixed` for
+    "law_fixed": gains at delay.initial_estimate), with the same name and signature as the
+    compiled library."""
     _function_name(function)
     c = _controller(design, kernels)
     if function == "law_fixed":
         return c.law_fixed_function()
-    return c.step_function if function == "step" else c.law_function
+    if function == "law_gains":
+        return c.law_gains_function()
+    return {"step": c.step_function, "law": c.law_function, "gains": c.gain_function}[function]
 
 
 def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
     """The Function handed to CasADi's CodeGenerator: `controller_function`'s, except that the
-    fixed-kernel law's reductions are C loops (toolkit/ckernel.py; same name and signature)."""
+    gain laws' reductions are C loops (toolkit/ckernel.py; same name and signature)."""
     if function == "law_fixed":
         return _controller(design, kernels).law_fixed_function(c_loops=True)
+    if function == "law_gains":
+        return _controller(design, kernels).law_gains_function(c_loops=True)
     return controller_function(design, kernels, function)
 
 
@@ -335,7 +368,8 @@ def _shape(fn: ca.Function, i: int, out: bool) -> str:
 
 def example_inputs(design: Design, kernels: str = "network", function: str = "step", seed: int = 0) -> list:
     """Valid inputs near the formation (positions perturbed by 1%, actuator states small),
-    dhat = the design's initial estimate, Ts = its sample time: the `make run` example."""
+    dhat = the design's initial estimate, Ts = its sample time, gains = controller_gains at that
+    dhat: the `make run` example."""
     c = _controller(design, kernels)
     rng = np.random.default_rng(seed)
     M, N, K = design.grid.M, design.grid.N, c.K
@@ -348,8 +382,12 @@ def example_inputs(design: Design, kernels: str = "network", function: str = "st
     vz = c.actuator_modes(scale * rng.standard_normal((K, N)))
     dhat = np.full(2, design.delay.initial_estimate)
     args = [x, y, z, vu.real, vu.imag, vz.real, vz.imag, dhat]
-    if function == "law_fixed":
+    if function == "gains":
+        return [ca.DM(dhat)]
+    if function in ("law_fixed", "law_gains"):
         args.pop()
+    if function == "law_gains":
+        args += [np.asarray(g) for g in c.gain_function.call([ca.DM(dhat)])]
     if function == "step":
         args.append(np.array(design.simulation.sample_time))
     return [ca.DM(a) for a in args]
@@ -396,7 +434,7 @@ def generate(
         c_text = c_path.read_text(encoding="utf-8")
         work = _header_work(tmp / f"{fname}.h", fname)
         io = lambda out, n: [
-            {"name": nm, "shape": _shape(fn, i, out), "doc": _IO_DOC.get(nm, "")} for i, nm in enumerate(n)
+            {"name": nm, "shape": _shape(fn, i, out), "doc": _io_doc(nm)} for i, nm in enumerate(n)
         ]
         context = dict(
             fname=fname,

@@ -41,6 +41,11 @@ from .network import theta_grid, to_angular_modes
 __all__ = ["KERNEL_FAMILIES", "Controller", "FieldLaw", "NumericalOverflow", "StepOutput", "projection"]
 
 
+#: Inputs (without dhat) and outputs of every control-law Function.
+_LAW_IN = ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im"]
+_LAW_OUT = ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"]
+
+
 class NumericalOverflow(ArithmeticError):
     """A controller quantity is not finite: reported, never passed on as NaN."""
 
@@ -178,16 +183,94 @@ class Controller:
             "control_law",
             [x, y, z, a, b, c, d, dhat],
             [*ou["U"].parts(), oz["U"].parts()[0], *ou["Phi"].parts(), *oz["Phi"].parts()],
-            ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat"],
-            ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
+            [*_LAW_IN, "dhat"],
+            _LAW_OUT,
         )
+
+    @cached_property
+    def gain_layout(self) -> tuple[tuple[str, str, str, tuple[int, int]], ...]:
+        """The gains of the control law as the generated code passes them: (field, array, part,
+        shape) for every part of `FieldLaw.gains` that is not zero for every Dh (Im is absent
+        for real kernels), fields u then z, arrays G1w, cg, W, parts re then im."""
+        dhat = ca.MX.sym("dhat")
+        out = []
+        for name, law in self.laws.items():
+            for key, val in law.gains(law.kernel_arrays(dhat), dhat).items():
+                for part, x in (("re", val.re), ("im", val.im)):
+                    if x is not None:
+                        out.append((name, key, part, x.shape))
+        return tuple(out)
+
+    @staticmethod
+    def gain_names(layout) -> list[str]:
+        return [f"{key}_{name}_{part}" for name, key, part, _ in layout]
+
+    def _gains_from_parts(self, parts) -> dict:
+        """{field: {array: Cx}} from the flat parts in `gain_layout` order."""
+        gains: dict = {name: {} for name in self.laws}
+        for (name, key, part, _), x in zip(self.gain_layout, parts):
+            c = gains[name].setdefault(key, Cx(None, None))
+            setattr(c, part, x)
+        return gains
+
+    @cached_property
+    def gain_function(self) -> ca.Function:
+        """controller_gains(dhat[2]) -> the control law's gains at Dh (`gain_layout`: G1w, cg, W
+        of u, then of z): everything of the law that depends on Dh.  `control_law_gains` with
+        these gains is the control law at Dh; computing them once per new Dh (after the update,
+        before the next sample) takes the kernels off the sample's critical path."""
+        dhat = ca.MX.sym("dhat", 2)
+        outs = []
+        for i, law in enumerate(self.laws.values()):
+            gains = law.gains(law.kernel_arrays(dhat[i]), dhat[i])
+            outs += [p for v in gains.values() for p in (v.re, v.im) if p is not None]
+        return ca.Function("controller_gains", [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))
+
+    def _law_from_gains(self, gains: dict, c_loops: bool):
+        """Symbolic inputs (x, y, z, vt_*) and the outputs U, Phi of the gain law for gains
+        {field: {array: Cx}} (constants or symbols)."""
+        x, y, z, a, b, c, d, _, _ = self._inputs()
+        pos, th = self._positions(x, y, z), {"u": Cx(a, b), "z": Cx(c, d)}
+        outs = {}
+        for name, law in self.laws.items():
+            g = gains[name]
+            sums = law.fixed_reductions(g, pos[name], th[name], CReductions if c_loops else Reductions)
+            tail = lambda s, hist, cg, law=law: self._leader_values(law, law.fixed_modes({"cg": cg}, s, hist))
+            # the short transforms of the 1 x N results as straight-line code (fast in C), in the
+            # reference too, so that the two agree bit for bit (ckernel.Reductions); constant gains
+            # cg are written into that code, where the modes whose cg is zero fold away (|n| >= 16
+            # at Dh = 4 on the paper's design: 0.15 us), symbolic ones are passed
+            cg = g["cg"]
+            if all(p is None or isinstance(p, ca.DM) for p in (cg.re, cg.im)):
+                tail = lambda s, hist, law=law, cg=cg: self._leader_values(law, law.fixed_modes({"cg": cg}, s, hist))
+                outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums)
+            else:
+                outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums, cg)
+        (Pu, Uu), (Pz, Uz) = outs["u"], outs["z"]
+        return [x, y, z, a, b, c, d], [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts()]
+
+    def law_gains_function(self, c_loops: bool = False) -> ca.Function:
+        """control_law_gains(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, *gains) -> U and Phi:
+        the control law from gains computed beforehand by `gain_function` (at the current Dh);
+        same outputs as `law_function` at that Dh, without computing a kernel.
+        c_loops: its reductions as C loops (`ckernel.CReductions`) and its transforms as SX
+        straight-line code, for code generation only (the Function has no evaluation in Python)."""
+        cache = self.__dict__.setdefault("_gain_law_fns", {})
+        if c_loops not in cache:
+            names = self.gain_names(self.gain_layout)
+            syms = [ca.MX.sym(n, *shape) for n, (*_, shape) in zip(names, self.gain_layout)]
+            ins, outs = self._law_from_gains(self._gains_from_parts(syms), c_loops)
+            cache[c_loops] = ca.Function(
+                "control_law_gains", ins + syms, outs, _LAW_IN + names, _LAW_OUT
+            )
+        return cache[c_loops]
 
     def law_fixed_function(self, dhat: float | None = None, c_loops: bool = False) -> ca.Function:
         """control_law_fixed(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im) -> U and Phi: the control
-        law with its kernels computed once, at dhat (default: the design's initial estimate), for
-        operation with a known delay (Dh constant).  Same outputs as `law_function` at that Dh.
-        c_loops: its reductions as C loops (`ckernel.CReductions`) and its transforms as SX
-        straight-line code, for code generation only (the Function has no evaluation in Python)."""
+        law with its gains (`gain_function`) computed once, at dhat (default: the design's initial
+        estimate), for operation with a known delay (Dh constant); the gains are constants of
+        the generated code.  Same outputs as `law_function` at that Dh.  c_loops: as in
+        `law_gains_function`."""
         dh = float(self.design.delay.initial_estimate if dhat is None else dhat)
         cache = self.__dict__.setdefault("_fixed_fns", {})
         if (dh, c_loops) in cache:
@@ -195,28 +278,9 @@ class Controller:
         lo, hi = self.design.delay.lower, self.design.delay.upper
         if not lo <= dh <= hi:
             raise ValueError(f"dhat = {dh} is outside [delay.lower, delay.upper] = [{lo}, {hi}]")
-        kf = self.kernel_function
-        vals = {k: np.asarray(v) for k, v in kf.call({"dhat": ca.DM([dh, dh])}).items()}
-        x, y, z, a, b, c, d, _, _ = self._inputs()
-        pos, th = self._positions(x, y, z), {"u": Cx(a, b), "z": Cx(c, d)}
-        outs = {}
-        for name, law in self.laws.items():
-            arrays = {k: vals[f"{k}_{name}_re"] + 1j * vals[f"{k}_{name}_im"] for k in ("A", "B", "G1")}
-            arrays["F"] = vals[f"F_{name}"]
-            gains = law.fixed_gains(arrays, dh)
-            sums = law.fixed_reductions(gains, pos[name], th[name], CReductions if c_loops else Reductions)
-            tail = lambda g, hist, law=law, gains=gains: self._leader_values(law, law.fixed_modes(gains, g, hist))
-            # the short transforms of the 1 x N results as straight-line code (fast in C), in the
-            # reference too, so that the two agree bit for bit (ckernel.Reductions)
-            outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums)
-        (Pu, Uu), (Pz, Uz) = outs["u"], outs["z"]
-        fn = ca.Function(
-            "control_law_fixed",
-            [x, y, z, a, b, c, d],
-            [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts()],
-            ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im"],
-            ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"],
-        )
+        values = [ca.DM(v) for v in self.gain_function.call([ca.DM([dh, dh])])]
+        ins, outs = self._law_from_gains(self._gains_from_parts(values), c_loops)
+        fn = ca.Function("control_law_fixed", ins, outs, _LAW_IN, _LAW_OUT)
         cache[dh, c_loops] = fn
         return fn
 

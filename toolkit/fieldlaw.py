@@ -268,25 +268,52 @@ class FieldLaw:
         gains = {"G1w": G1w, "cg": F[:, K] / den, "W": W}
         return {k: flush_tiny(np.asarray(v, dtype=complex)) for k, v in gains.items()}
 
+    def gains(self, arrays: dict, dhat) -> dict:
+        """`fixed_gains` as CasADi expressions of Dh (arrays: `kernel_arrays(dhat)`): G1w (M x 1,
+        zero on the leader rings), cg (Nm x 1) and W (K x Nm), each Cx (a part that is zero for
+        every Dh, as Im of real kernels, is None), flushed below `operators.TINY`.  The control law
+        at Dh is `control_law_fixed` with these gains: computing them is the whole Dh-dependent
+        part of the law (`Controller.gain_function`)."""
+        K = self.K
+        A, B, G1 = arrays["A"], arrays["B"], arrays["G1"]
+        F = Cx(arrays["F"])
+        den = 1.0 - A[:, 0] * dhat  # Nm x 1
+        scale = (dhat / den) @ Cx(ca.DM.ones(1, K))  # Nm x K
+        # history_weights: vartheta(tau_0) meets B at lag K-1; vartheta(tau_k), k >= 1, B at lag
+        # K-1-k and A at lag K-k
+        lagged = lambda X, lags: X[:, lags]
+        rest = lagged(B, list(range(K - 2, -1, -1))) + lagged(A, list(range(K - 1, 0, -1)))
+        first = lagged(B, [K - 1])
+        hist = Cx(_hcat_cols(first.re, rest.re), _hcat_cols(first.im, rest.im))
+        w = const(self.weights[1:-1])
+        g1w = (G1 * w).map(lambda x: ca.vertcat(0, x, 0))
+        out = {"G1w": g1w, "cg": F[:, K] / den, "W": (hist * scale).T()}
+        return {k: flush_tiny(v) for k, v in out.items()}
+
     def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> Cx:
-        """Phi_n (1 x Nm) from `fixed_gains`: the same law as `control_law` with every
-        Dh-dependent array a constant (no exponentials, no kernel products at run time).
-        theta_hat is K x N (all modes; a real field reads its leading Nm columns)."""
+        """Phi_n (1 x Nm) from the gains of `gains` (Cx: constants for a known delay, or symbols
+        passed in at run time): the same law as `control_law`, with every Dh-dependent array
+        computed beforehand (no exponentials, no kernel products).  theta_hat is K x N (all
+        modes; a real field reads its leading Nm columns)."""
         return self.fixed_modes(gains, *self.fixed_reductions(gains, u, theta_hat, reductions))
 
     def fixed_reductions(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> tuple[Cx, Cx]:
-        """The fixed-kernel law's two reductions: the ring sum G1w^T (u - ubar) (1 x N, physical;
-        ubar subtracted first, as in `phi`: near the formation, G1w^T u - G1w^T ubar would cancel
-        in all digits of kernels up to exp(80)) and the history sum sum_k W[k, n] vartheta_n(tau_k)
+        """The gain law's two reductions: the ring sum G1w^T (u - ubar) (1 x N, physical; ubar
+        subtracted first, as in `phi`: near the formation, G1w^T u - G1w^T ubar would cancel in all
+        digits of kernels up to exp(80)) and the history sum sum_k W[k, n] vartheta_n(tau_k)
         (1 x Nm); reductions: `ckernel.Reductions` (plain CasADi) or `ckernel.CReductions` (C
-        loops, code generation)."""
+        loops, code generation).  Symbolic gains are summed over the interior rings (G1w is zero
+        on the leader rings by construction); constant ones over their nonzero rows."""
         assert np.array_equal(self.used_modes, np.arange(self.Nm))  # a prefix of the columns
-        g = reductions.column_dots(const(gains["G1w"]), u, const(self.formation))
-        return g, reductions.weighted_column_sums(const(gains["W"]), theta_hat)
+        w = gains["G1w"]
+        symbolic = any(isinstance(p, ca.MX) and not p.is_constant() for p in (w.re, w.im))
+        rows = (1, self.M - 1) if symbolic else None
+        g = reductions.column_dots(w, u, const(self.formation), rows)
+        return g, reductions.weighted_column_sums(gains["W"], theta_hat)
 
     def fixed_modes(self, gains: dict, g: Cx, history: Cx) -> Cx:
         """Phi_n = cg_n DFT_n(g) + history_n (1 x Nm), from `fixed_reductions`."""
-        return angular_dft(g, self.used_modes) * const(gains["cg"]).T() + history
+        return angular_dft(g, self.used_modes) * gains["cg"].T() + history
 
     def modal_phi(self, phi: Cx) -> Cx:
         """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product
@@ -379,3 +406,11 @@ def _hcat(a, b, shape):
         return None
     z = ca.DM.zeros(*shape)
     return ca.horzcat(z if a is None else a, z if b is None else b)
+
+
+def _hcat_cols(a, b):
+    """horzcat of two parts of one Cx (None = zero, kept None when both are)."""
+    if a is None and b is None:
+        return None
+    z = lambda x, other: ca.MX.zeros(*other.shape) if x is None else x
+    return ca.horzcat(z(a, b), z(b, a))
