@@ -548,6 +548,8 @@ def markdown(res: dict) -> str:
         c = res["census"][which]
         if which in ("law_fixed", "law_gains"):
             which += " (the plain CasADi graph; its C has C loops and straight-line FFTs instead)"
+        elif which in ("step", "law"):
+            which += " (the law's ring and history sums are C loops in its C)"
         top = "; ".join(f"`{k}` x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
         calls = ", ".join(f"`{k}` x{v}" for k, v in c["calls"].items())
         lines.append(

@@ -356,6 +356,36 @@ def test_gain_function_equals_the_numpy_gains(name, kernels):
             assert np.max(np.abs(x - y)) <= 1e-13 * np.max(np.abs(y))
 
 
+@pytest.mark.parametrize("name", ["paper", "complex-spiral"])
+@pytest.mark.parametrize("kernels", ["network", "continuum"])
+def test_law_through_gains_equals_the_direct_implicit_law(name, kernels):
+    """The controller's law (gains G1w, cg, W, then the ring and history sums) = FieldLaw.control_law,
+    which solves the implicit law (equ-controller) per mode from A, B, F, G1 and phi directly:
+    the same map evaluated in two orders, within 1e-12 of each output's largest entry."""
+    from tests.test_codegen import random_inputs
+    from toolkit.cx import Cx
+
+    design = load_design(ROOT / "designs" / f"{name}.toml")
+    ctrl = Controller(design, kernels)
+    M, N, K = design.grid.M, design.grid.N, ctrl.K
+    pos = {"u": Cx(ca.MX.sym("x", M, N), ca.MX.sym("y", M, N)), "z": Cx(ca.MX.sym("z", M, N))}
+    th = {f: Cx(ca.MX.sym(f"t{f}r", K, N), ca.MX.sym(f"t{f}i", K, N)) for f in ("u", "z")}
+    dh = ca.MX.sym("dh", 2)
+    outs = []
+    for i, (field, law) in enumerate(ctrl.laws.items()):
+        Phi = law.control_law(law.kernel_arrays(dh[i]), dh[i], law.phi(pos[field]), ctrl._used_columns(law, th[field]))
+        outs += law.full_spectrum(Phi).parts()
+    ins = [pos["u"].re, pos["u"].im, pos["z"].re, th["u"].re, th["u"].im, th["z"].re, th["z"].im, dh]
+    direct = ca.Function("direct", ins, outs)
+    rng = np.random.default_rng(17)
+    for _ in range(20):
+        args = random_inputs(design, ctrl, rng, 0.3, rng.uniform(-2, 2), tuple(rng.uniform(0, 1, 2)), 0.5, law=True)
+        ref = [np.asarray(v) for v in direct(*args)]
+        got = [np.asarray(v) for v in ctrl.law_function(*args)][3:]
+        for a, b in zip(ref, got):
+            assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(a)), 1e-300)
+
+
 def _fixed_law_exact(law, gains: dict, pos: np.ndarray, theta: np.ndarray):
     """Phi_n (n = 0..Nm-1) of the fixed-kernel law in 80-bit arithmetic from the float64 gains,
     and S_n, the same sums over the magnitudes of their terms (what rounding is relative to)."""

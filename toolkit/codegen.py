@@ -218,12 +218,13 @@ def controller_function(design: Design, kernels: str = "network", function: str 
 
 def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
     """The Function handed to CasADi's CodeGenerator: `controller_function`'s, except that the
-    gain laws' reductions are C loops (toolkit/ckernel.py; same name and signature)."""
+    law's reductions are C loops (toolkit/ckernel.py; same name and signature)."""
+    c = _controller(design, kernels)
     if function == "law_fixed":
-        return _controller(design, kernels).law_fixed_function(c_loops=True)
+        return c.law_fixed_function(c_loops=True)
     if function == "law_gains":
-        return _controller(design, kernels).law_gains_function(c_loops=True)
-    return controller_function(design, kernels, function)
+        return c.law_gains_function(c_loops=True)
+    return {"step": c.step_function_c, "law": c.law_function_c, "gains": c.gain_function}[function]
 
 
 # ---------------------------------------------------------------------------- the hash

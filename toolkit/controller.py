@@ -113,15 +113,36 @@ class Controller:
         cols = law.used_modes.tolist()
         return Cx(th.re[:, cols], th.im[:, cols])
 
-    def _field_outputs(self, name: str, u: Cx, th: Cx, dhat, update: bool) -> dict:
+    def _law_modes(self, name: str, u: Cx, th: Cx, gains: dict, c_loops: bool) -> tuple[Cx, Cx, Cx]:
+        """(Phi of the computed modes, Phi of all N modes, U at the leaders) of one field from its
+        gains (`FieldLaw.gains`: expressions of Dh, input symbols or constants): the ring and
+        history sums (`ckernel.Reductions`, or its C loops when c_loops), then the short
+        transforms of the 1 x N results as straight-line code (fast in C), in the reference too,
+        so that the two agree bit for bit.  Constant gains cg are written into that code, where
+        the modes whose cg is zero fold away (|n| >= 16 at Dh = 4 on the paper's design:
+        0.15 us); others are passed."""
+        law = self.laws[name]
+        sums = law.fixed_reductions(gains, u, th, CReductions if c_loops else Reductions)
+
+        def tail(ring, hist, cg):
+            Phi = law.fixed_modes({"cg": cg}, ring, hist)
+            return (Phi, *self._leader_values(law, Phi))
+
+        cg = gains["cg"]
+        if all(p is None or isinstance(p, ca.DM) for p in (cg.re, cg.im)):
+            return straight_line(f"fixed_modes_{name}", lambda ring, hist: tail(ring, hist, cg), *sums)
+        return straight_line(f"fixed_modes_{name}", tail, *sums, cg)
+
+    def _field_outputs(self, name: str, u: Cx, th: Cx, dhat, update: bool, c_loops: bool = False) -> dict:
+        """The control law at dhat through its gains (the one implementation of the law), and with
+        update the transformation h, P1 and tau of the update law."""
         law = self.laws[name]
         arrays = law.kernel_arrays(dhat)
-        phi = law.phi(u)
-        th = self._used_columns(law, th)
-        Phi = law.control_law(arrays, dhat, phi, th)
-        Phi_all, U = self._leader_values(law, Phi)
+        Phi, Phi_all, U = self._law_modes(name, u, th, law.gains(arrays, dhat), c_loops)
         out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
+            phi = law.phi(u)
+            th = self._used_columns(law, th)
             full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
             phi_ln = law.modal_phi(phi)
             pred = law.predicted(arrays, phi_ln)
@@ -134,10 +155,19 @@ class Controller:
     def step_function(self) -> ca.Function:
         """controller_step(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2], Ts)
         -> (U_u_re, U_u_im, U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2])."""
+        return self._step(c_loops=False)
+
+    @cached_property
+    def step_function_c(self) -> ca.Function:
+        """`step_function` with the law's reductions as C loops, for code generation only (no
+        evaluation in Python); the generated C equals `step_function` bit for bit."""
+        return self._step(c_loops=True)
+
+    def _step(self, c_loops: bool) -> ca.Function:
         x, y, z, a, b, c, d, dhat, ts = self._inputs()
         pos = self._positions(x, y, z)
-        ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], True)
-        oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], True)
+        ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], True, c_loops)
+        oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], True, c_loops)
         tau = ca.vertcat(ou["tau"], oz["tau"])
         dl = self.design.delay
         rho = self.design.adaptation.rho
@@ -175,10 +205,18 @@ class Controller:
     @cached_property
     def law_function(self) -> ca.Function:
         """control_law(x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2]) -> U and Phi only."""
+        return self._law(c_loops=False)
+
+    @cached_property
+    def law_function_c(self) -> ca.Function:
+        """`law_function` with C loops, for code generation only (as `step_function_c`)."""
+        return self._law(c_loops=True)
+
+    def _law(self, c_loops: bool) -> ca.Function:
         x, y, z, a, b, c, d, dhat, _ = self._inputs()
         pos = self._positions(x, y, z)
-        ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], False)
-        oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], False)
+        ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], False, c_loops)
+        oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], False, c_loops)
         return ca.Function(
             "control_law",
             [x, y, z, a, b, c, d, dhat],
@@ -227,26 +265,12 @@ class Controller:
         return ca.Function("controller_gains", [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))
 
     def _law_from_gains(self, gains: dict, c_loops: bool):
-        """Symbolic inputs (x, y, z, vt_*) and the outputs U, Phi of the gain law for gains
+        """Symbolic inputs (x, y, z, vt_*) and the outputs U, Phi of the law from the gains
         {field: {array: Cx}} (constants or symbols)."""
         x, y, z, a, b, c, d, _, _ = self._inputs()
         pos, th = self._positions(x, y, z), {"u": Cx(a, b), "z": Cx(c, d)}
-        outs = {}
-        for name, law in self.laws.items():
-            g = gains[name]
-            sums = law.fixed_reductions(g, pos[name], th[name], CReductions if c_loops else Reductions)
-            tail = lambda s, hist, cg, law=law: self._leader_values(law, law.fixed_modes({"cg": cg}, s, hist))
-            # the short transforms of the 1 x N results as straight-line code (fast in C), in the
-            # reference too, so that the two agree bit for bit (ckernel.Reductions); constant gains
-            # cg are written into that code, where the modes whose cg is zero fold away (|n| >= 16
-            # at Dh = 4 on the paper's design: 0.15 us), symbolic ones are passed
-            cg = g["cg"]
-            if all(p is None or isinstance(p, ca.DM) for p in (cg.re, cg.im)):
-                tail = lambda s, hist, law=law, cg=cg: self._leader_values(law, law.fixed_modes({"cg": cg}, s, hist))
-                outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums)
-            else:
-                outs[name] = straight_line(f"fixed_modes_{name}", tail, *sums, cg)
-        (Pu, Uu), (Pz, Uz) = outs["u"], outs["z"]
+        outs = {name: self._law_modes(name, pos[name], th[name], gains[name], c_loops) for name in self.laws}
+        (_, Pu, Uu), (_, Pz, Uz) = outs["u"], outs["z"]
         return [x, y, z, a, b, c, d], [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts()]
 
     def law_gains_function(self, c_loops: bool = False) -> ca.Function:
