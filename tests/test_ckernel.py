@@ -13,7 +13,7 @@ import pytest
 from toolkit import codegen
 from toolkit.ckernel import CReductions, Reductions, straight_line
 from toolkit.cx import Cx
-from toolkit.fourier import angular_dft, angular_idft, fft_scalars, real_dft_factors
+from toolkit.fourier import angular_dft, angular_dft_columns, angular_idft, fft_scalars, real_dft_factors
 from toolkit.network import from_angular_modes, to_angular_modes
 
 try:
@@ -141,6 +141,28 @@ def test_straight_line_transforms_match_the_factored_ones(N):
     half = to_angular_modes(va)[:H]
     real_back = np.asarray(ca.Function("r", [hc, hd], [Vr.re])(half.real, half.imag)).ravel()
     np.testing.assert_allclose(real_back, from_angular_modes(to_angular_modes(va)).real, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("N,C", [(8, 3), (29, 29), (50, 49)])
+def test_column_transform_matches_the_factored_one(N, C):
+    """angular_dft_columns (the straight-line FFT mapped over columns, the update law's phi) =
+    angular_dft of the transposed matrix (sparse factors) = to_angular_modes, for a complex and a
+    real field (half spectrum), 1e-14 of the largest coefficient."""
+    rng = np.random.default_rng(N + C)
+    va, vb = rng.standard_normal((N, C)), rng.standard_normal((N, C))
+    a, b = ca.MX.sym("a", N, C), ca.MX.sym("b", N, C)
+    H = N // 2 + 1
+    for X, used, ref in (
+        (Cx(a, b), np.arange(N), to_angular_modes(va + 1j * vb, axis=0)),
+        (Cx(a), np.arange(H), to_angular_modes(va + 0j, axis=0)[:H]),
+    ):
+        ins = [p for p in (X.re, X.im) if p is not None]
+        vals = [va, vb][: len(ins)]
+        cols = [np.asarray(v) for v in ca.Function("c", ins, angular_dft_columns(X, used).parts())(*vals)]
+        fact = [np.asarray(v) for v in ca.Function("f", ins, angular_dft(X.T(), used).T().parts())(*vals)]
+        scale = np.max(np.abs(ref))
+        assert np.max(np.abs(cols[0] + 1j * cols[1] - ref)) <= 1e-14 * scale
+        assert np.max(np.abs(cols[0] + 1j * cols[1] - fact[0] - 1j * fact[1])) <= 1e-14 * scale
 
 
 def test_straight_line_fft_does_less_work_than_the_factors():

@@ -261,8 +261,8 @@ def test_fixed_gain_law_compiled(which, kernels, tiny, designs, tmp_path):
 @pytest.mark.parametrize("which,kernels", [("tiny", "network"), ("paper", "network"), ("complex", "continuum")])
 def test_gains_and_gain_law_compiled(which, kernels, tiny, designs, tmp_path):
     """controller_gains compiled = Python (1e-12 per output) at random Dh; control_law_gains
-    compiled, fed those gains, = Python bit for bit (C loops, the reference's order), and
-    = control_law at that Dh to rounding."""
+    compiled, fed those gains, = Python bit for bit (C loops, the reference's order), and so is
+    control_law at that Dh (the same law through the same gains)."""
     design = tiny if which == "tiny" else designs[which]
     ctrl = codegen._controller(design, kernels)
     for function in ("gains", "law_gains"):
@@ -281,7 +281,8 @@ def test_gains_and_gain_law_compiled(which, kernels, tiny, designs, tmp_path):
         a = law_py(args[:-1] + g)
         for x, y in zip(a, law_c(args[:-1] + g)):
             np.testing.assert_array_equal(x, y)
-        assert max(relative_errors(recomputing(args), a, law_c.fn.name_out()).values()) <= 1e-12
+        for x, y in zip(recomputing(args), a):
+            np.testing.assert_array_equal(x, y)
 
 
 # ---------------------------------------------------------------------------- bench program

@@ -14,7 +14,7 @@ from .ckernel import Reductions
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
-from .fourier import angular_dft, half_spectrum
+from .fourier import angular_dft, angular_dft_columns, half_spectrum
 from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes
 from .operators import (
@@ -318,9 +318,9 @@ class FieldLaw:
     def modal_phi(self, phi: Cx) -> Cx:
         """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product
         has the data on the left and a sparse constant on the right (vectorisable C)."""
-        # Nm x (M - 2); dense, so that a real field's structurally zero Im of modes 0, N/2 does not
-        # send the products below to CasADi's general sparse kernel
-        out = angular_dft(phi, self.used_modes).T().map(ca.densify)
+        # Nm x (M - 2): each ring's straight-line FFT, mapped over the rings; dense, so that a real
+        # field's zero Im of modes 0, N/2 does not send the products below to the general kernel
+        out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
         for factor in self.projector_factors:
             out = out.map(lambda x, f=factor: ca.mtimes(x, f))
         return out

@@ -3,7 +3,9 @@ real-input DFT as a packed complex FFT of length N/2 (mixed-radix decimation in 
 factors, its inverse by the transposed factors, and the maps between half and full spectra.
 Data sit on the left of every product and the constant factors on the right, so that CasADi
 emits its vectorisable dense-times-sparse kernel (docs/controller.md, "Cost").  A single SX row
-(the fixed-kernel law's 1 x N vectors) instead takes `fft_scalars`, straight-line code.  The convention is
+(the law's 1 x N vectors) instead takes `fft_scalars`, straight-line code, and
+`angular_dft_columns` maps that code over the columns of a matrix (phi of the update law, one
+ring per column: faster in C than the factors).  The convention is
 network.to_angular_modes: v_n = (1/N) sum_j v_j exp(-j n theta_j), theta_j = -pi + 2 pi j / N."""
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from .cx import Cx
 from .network import to_angular_modes
 from .operators import dense_as_sparse
 
-__all__ = ["dft_matrix", "half_spectrum", "real_dft_factors", "angular_dft", "angular_idft"]
+__all__ = ["dft_matrix", "half_spectrum", "real_dft_factors", "angular_dft", "angular_dft_columns", "angular_idft"]
 
 
 def dft_matrix(N: int) -> np.ndarray:
@@ -156,6 +158,26 @@ def angular_dft(X: Cx, used: np.ndarray) -> Cx:
         return Cx(re, im)
     cols = used.tolist()
     return Cx(re[:, cols], im[:, cols])
+
+
+@cache
+def _column_dft_function(N: int, used: tuple, complex_input: bool) -> ca.Function:
+    """The angular DFT of one N-vector (a column) as straight-line SX code (`fft_scalars`)."""
+    re = ca.SX.sym("re", N, 1)
+    im = ca.SX.sym("im", N, 1) if complex_input else None
+    out = angular_dft(Cx(re.T, None if im is None else im.T), np.array(used))
+    ins = [re] + ([im] if complex_input else [])
+    return ca.Function(f"dft{N}_{'c' if complex_input else 'r'}{len(used)}", ins, [ca.densify(out.re).T, ca.densify(out.im).T])
+
+
+def angular_dft_columns(X: Cx, used: np.ndarray) -> Cx:
+    """`angular_dft` of every column of X (N x C, MX) -> Nm x C (the modes `used` as rows): the
+    straight-line FFT of one column, mapped over the columns (a loop over one short function in
+    C; fewer operations than the factored transform, 1750 against 2 x 1048 per complex column
+    of 50, and no sparse-product overhead)."""
+    N, C = X.re.shape
+    fn = _column_dft_function(N, tuple(int(n) for n in used), X.im is not None).map(C)
+    return Cx(*fn(*[p for p in (X.re, X.im) if p is not None]))
 
 
 @cache
