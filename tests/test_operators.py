@@ -67,10 +67,13 @@ def test_folded_sine_projector(M, terms):
     I = m if terms is None else 2 * m + 3  # the continuum series has more terms than rings
     q = np.arange(1, M - 1) / (M - 1)
     S = 2.0 / (M - 1) * np.sin(np.pi * np.outer(np.arange(1, I + 1), q))
-    fold, blk = sine_factors(S)
+    factors = sine_factors(S)
     x = RNG.standard_normal((3, m))
-    assert np.abs(_apply([fold, blk], x) - x @ S.T).max() <= 1e-13 * np.abs(x).sum(axis=1).max()
-    assert fold.nnz() + blk.nnz() <= S.size / 2 + I + 2 * m  # half the work, plus the fold
+    assert np.abs(_apply(factors, x) - x @ S.T).max() <= 1e-13 * np.abs(x).sum(axis=1).max()
+    # the fold in q halves the work, the mirror in l (rows l, P - l) takes about a third more off
+    assert sum(f.nnz() for f in factors) <= S.size / 3 + 2 * I + 2 * m
+    if M % 2 == 1:  # P = M - 1 even: l and P - l have the same parity, so they pair
+        assert len(factors) == 3
 
 
 def test_sine_factors_refuse_a_matrix_without_the_symmetry():

@@ -32,11 +32,13 @@ __all__ = [
 ]
 
 
-def sine_factors(S: np.ndarray, tol: float = 1e-12) -> tuple[ca.DM, ca.DM] | None:
-    """S^T = Fold @ Blk for a sine projector S[l, q] = c sin(w_l pi q / P), q = 1..P-1, with integer
-    w_l: sin(w pi (P - q)/P) = -(-1)^w sin(w pi q / P), so odd w see x_q + x_{P-q} and even w see
-    x_q - x_{P-q} (and the middle node, for even P, only odd w).  Both factors are sparse; the
-    product has 1/2 + O(1/P) of the multiply-adds of S^T.  None if S has not this symmetry."""
+def sine_factors(S: np.ndarray, tol: float = 1e-12) -> tuple[ca.DM, ...] | None:
+    """S^T = Fold @ Blk (@ ...) for a sine projector S[l, q] = c sin(w_l pi q / P), q = 1..P-1,
+    with integer w_l: sin(w pi (P - q)/P) = -(-1)^w sin(w pi q / P), so odd w see x_q + x_{P-q}
+    and even w see x_q - x_{P-q} (and the middle node, for even P, only odd w): 1/2 + O(1/P) of
+    the multiply-adds of S^T.  Blk is split once more by the mirror in l (`_mirror_pairs`), which
+    pairs l with P - l: about a third fewer again.  All factors are sparse.  None if S has not
+    the first symmetry."""
     I, m = S.shape
     P = m + 1
     half = (P - 1) // 2
@@ -60,7 +62,47 @@ def sine_factors(S: np.ndarray, tol: float = 1e-12) -> tuple[ca.DM, ca.DM] | Non
         blk[-1, odd] = S[odd, P // 2 - 1]
     if not np.allclose(fold @ blk, S.T, rtol=0, atol=tol * np.abs(S).max()):
         return None
-    return dense_as_sparse(fold).re, dense_as_sparse(blk).re
+    pairs = _mirror_pairs(blk, tol * np.abs(S).max())
+    factors = (fold, blk) if pairs is None else (fold, *pairs)
+    return tuple(dense_as_sparse(f).re for f in factors)
+
+
+def _mirror_pairs(B: np.ndarray, atol: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """B = B2 @ Comb, fewer multiply-adds, from the output-side mirror of a sine projector:
+    S[P - l, q] = (-1)^(q+1) S[l, q], so columns l and P - l of B have equal magnitudes and differ
+    in the sign of some rows.  For each such pair B2 holds the rows of equal sign (p) and those of
+    opposite sign (m) as two columns, and Comb forms p + m and p - m; an unpaired column is
+    copied.  None when no pair exists."""
+    C = B.shape[1]
+    used = np.zeros(C, dtype=bool)
+    cols, comb, paired = [], [], False
+    for l in range(C):
+        if used[l]:
+            continue
+        used[l] = True
+        partner = next(
+            (k for k in range(l + 1, C) if not used[k] and np.allclose(np.abs(B[:, k]), np.abs(B[:, l]), rtol=0, atol=atol)),
+            None,
+        )
+        if partner is None:
+            cols.append(B[:, l])
+            comb.append({l: 1.0})
+            continue
+        used[partner] = paired = True
+        same = np.abs(B[:, partner] - B[:, l]) <= atol
+        p, m = np.where(same, B[:, l], 0.0), np.where(same, 0.0, B[:, l])
+        cols += [p, m]
+        comb += [{l: 1.0, partner: 1.0}, {l: 1.0, partner: -1.0}]
+    if not paired:
+        return None
+    B2 = np.column_stack(cols)
+    Comb = np.zeros((len(cols), C))
+    for i, entries in enumerate(comb):
+        for k, v in entries.items():
+            Comb[i, k] = v
+    if not np.allclose(B2 @ Comb, B, rtol=0, atol=atol):
+        return None
+    return B2, Comb
 
 
 def mass_matrix(K: int, weighted: bool = True) -> np.ndarray:
