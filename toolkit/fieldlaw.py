@@ -240,7 +240,9 @@ class FieldLaw:
         return e * (w @ Cx(ca.DM.ones(1, self.N)))
 
     def control_law(self, arrays: dict, dhat, phi: Cx, theta_hat: Cx) -> Cx:
-        """Phi_n (1 x N) solving the implicit law (equ-controller); theta_hat is K x N (k < K)."""
+        """Phi_n (1 x N) solving the implicit law (equ-controller) directly from phi and the arrays
+        A, B, F, G1; theta_hat is K x N (k < K).  The controller evaluates the law through `gains`
+        instead; this direct form is the second evaluation the tests compare it with."""
         K = self.K
         A, B, F = arrays["A"], arrays["B"], arrays["F"]
         g = arrays["G1"].T() @ phi  # 1 x N, physical
@@ -284,7 +286,7 @@ class FieldLaw:
         lagged = lambda X, lags: X[:, lags]
         rest = lagged(B, list(range(K - 2, -1, -1))) + lagged(A, list(range(K - 1, 0, -1)))
         first = lagged(B, [K - 1])
-        hist = Cx(_hcat_cols(first.re, rest.re), _hcat_cols(first.im, rest.im))
+        hist = _hcat(first, rest)
         w = const(self.weights[1:-1])
         g1w = (G1 * w).map(lambda x: ca.vertcat(0, x, 0))
         out = {"G1w": g1w, "cg": F[:, K] / den, "W": (hist * scale).T()}
@@ -336,7 +338,7 @@ class FieldLaw:
         """(int gamma_n(s_k, tau) phi_n dtau, the same with gamma's s-derivative kernel): Nm x (K+1)
         each, from one product phi_ln @ [E g | E g sigma] (modes as rows)."""
         Eg, Egs = self._e_gain(arrays)
-        both = phi_ln @ Cx(ca.horzcat(Eg.re, Egs.re), _hcat(Eg.im, Egs.im, Eg.re.shape))
+        both = phi_ln @ _hcat(Eg, Egs)
         k1 = self.K + 1
         return both[:, :k1], both[:, k1:]
 
@@ -400,17 +402,11 @@ def history_weights(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------- Cx helpers
 
 
-def _hcat(a, b, shape):
-    """horzcat of two optional parts (None = zero) of the given shape each."""
-    if a is None and b is None:
-        return None
-    z = ca.DM.zeros(*shape)
-    return ca.horzcat(z if a is None else a, z if b is None else b)
-
-
-def _hcat_cols(a, b):
-    """horzcat of two parts of one Cx (None = zero, kept None when both are)."""
-    if a is None and b is None:
-        return None
-    z = lambda x, other: ca.MX.zeros(*other.shape) if x is None else x
-    return ca.horzcat(z(a, b), z(b, a))
+def _hcat(X: Cx, Y: Cx) -> Cx:
+    """[X, Y] for two Cx of as many rows, each with a real part: an imaginary part that is None in
+    one of them is zero there, and stays None when it is None in both."""
+    im = None
+    if X.im is not None or Y.im is not None:
+        part = lambda Z: ca.DM.zeros(*Z.re.shape) if Z.im is None else Z.im
+        im = ca.horzcat(part(X), part(Y))
+    return Cx(ca.horzcat(X.re, Y.re), im)
