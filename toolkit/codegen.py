@@ -213,7 +213,7 @@ def controller_function(design: Design, kernels: str = "network", function: str 
         return c.law_fixed_function()
     if function == "law_gains":
         return c.law_gains_function()
-    return {"step": c.step_function, "law": c.law_function, "gains": c.gain_function}[function]
+    return getattr(c, {"step": "step_function", "law": "law_function", "gains": "gain_function"}[function])
 
 
 def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
@@ -224,7 +224,7 @@ def _generated_function(design: Design, kernels: str, function: str) -> ca.Funct
         return c.law_fixed_function(c_loops=True)
     if function == "law_gains":
         return c.law_gains_function(c_loops=True)
-    return {"step": c.step_function_c, "law": c.law_function_c, "gains": c.gain_function}[function]
+    return getattr(c, {"step": "step_function_c", "law": "law_function_c", "gains": "gain_function"}[function])
 
 
 # ---------------------------------------------------------------------------- the hash

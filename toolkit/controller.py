@@ -226,18 +226,25 @@ class Controller:
         )
 
     @cached_property
+    def _symbolic_gains(self) -> tuple[ca.MX, dict]:
+        """(dhat[2], {field: FieldLaw.gains at dhat[i]}): the graph of the gains, built once for
+        `gain_layout` and `gain_function`."""
+        dhat = ca.MX.sym("dhat", 2)
+        return dhat, {name: law.gains(law.kernel_arrays(dhat[i]), dhat[i]) for i, (name, law) in enumerate(self.laws.items())}
+
+    @cached_property
     def gain_layout(self) -> tuple[tuple[str, str, str, tuple[int, int]], ...]:
         """The gains of the control law as the generated code passes them: (field, array, part,
         shape) for every part of `FieldLaw.gains` that is not zero for every Dh (Im is absent
         for real kernels), fields u then z, arrays G1w, cg, W, parts re then im."""
-        dhat = ca.MX.sym("dhat")
-        out = []
-        for name, law in self.laws.items():
-            for key, val in law.gains(law.kernel_arrays(dhat), dhat).items():
-                for part, x in (("re", val.re), ("im", val.im)):
-                    if x is not None:
-                        out.append((name, key, part, x.shape))
-        return tuple(out)
+        _, gains = self._symbolic_gains
+        return tuple(
+            (name, key, part, x.shape)
+            for name, arrays in gains.items()
+            for key, val in arrays.items()
+            for part, x in (("re", val.re), ("im", val.im))
+            if x is not None
+        )
 
     @staticmethod
     def gain_names(layout) -> list[str]:
@@ -257,11 +264,8 @@ class Controller:
         of u, then of z): everything of the law that depends on Dh.  `control_law_gains` with
         these gains is the control law at Dh; computing them once per new Dh (after the update,
         before the next sample) takes the kernels off the sample's critical path."""
-        dhat = ca.MX.sym("dhat", 2)
-        outs = []
-        for i, law in enumerate(self.laws.values()):
-            gains = law.gains(law.kernel_arrays(dhat[i]), dhat[i])
-            outs += [p for v in gains.values() for p in (v.re, v.im) if p is not None]
+        dhat, gains = self._symbolic_gains
+        outs = [getattr(gains[name][key], part) for name, key, part, _ in self.gain_layout]
         return ca.Function("controller_gains", [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))
 
     def _law_from_gains(self, gains: dict, c_loops: bool):

@@ -258,9 +258,10 @@ class FieldLaw:
         return f if f is not None else (ca.DM(self.projector.T),)
 
     def fixed_gains(self, arrays: dict, dhat: float) -> dict:
-        """The control law at a fixed Dh as numbers (numpy): Phi_n = cg_n DFT_n(G1w^T (u - ubar))
-        + sum_k W[k, n] vartheta_n(tau_k), the implicit law (equ-controller) solved once.
-        arrays: `kernel_arrays` evaluated at dhat (numpy, complex)."""
+        """The gains of `gains` as numbers (numpy): Phi_n = cg_n DFT_n(G1w^T (u - ubar))
+        + sum_k W[k, n] vartheta_n(tau_k), the implicit law (equ-controller) solved once; the
+        independent reference the tests hold `gains` to (with `kernel_arrays_numpy` and the
+        loop of `history_weights`).  arrays: the kernel arrays at dhat (numpy, complex)."""
         K = self.K
         A, B, F, G1 = (np.asarray(arrays[k], dtype=complex) for k in ("A", "B", "F", "G1"))
         den = 1.0 - A[:, 0] * dhat
