@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from toolkit import codegen
-from toolkit.ckernel import CReductions, Reductions, straight_line
+from toolkit.ckernel import CReductions, Reductions, straight_line, with_c_products
 from toolkit.cx import Cx
 from toolkit.fourier import angular_dft, angular_dft_columns, angular_idft, fft_scalars, real_dft_factors
 from toolkit.network import from_angular_modes, to_angular_modes
@@ -193,3 +193,67 @@ def test_straight_line_equals_the_direct_expression():
     vals = [rng.standard_normal((1, 6)) for _ in range(3)]
     for p, q in zip(f(*vals), g(*vals)):
         np.testing.assert_allclose(np.asarray(q), np.asarray(p), rtol=1e-14, atol=1e-14)
+
+
+def _update_law_loops(ops, R: int, K: int) -> ca.Function:
+    """(ab, b, v, a, c) -> (convolution of ab, b against v; row dots of a and c) through `ops`."""
+    ab, b, v = ca.MX.sym("ab", R, K), ca.MX.sym("b", R, K), ca.MX.sym("v", R, K + 1)
+    a, c = ca.MX.sym("a", R, K + 1), ca.MX.sym("c", R, K + 1)
+    return ca.Function("loops", [ab, b, v, a, c], [ops.convolve_rows(ab, b, v), ops.row_dots(a, c)])
+
+
+@needs_cc
+@pytest.mark.parametrize("R,K", [(50, 50), (26, 50), (3, 7), (9, 1), (17, 4)])
+def test_update_law_loops_match_casadi(R, K, tmp_path):
+    """The update law's convolution and per-mode sums as C loops (eight rows and two nodes at a
+    time, remainders of rows and of nodes) = their plain CasADi forms bit for bit, and the
+    convolution = its definition written out in numpy to rounding."""
+    rng = np.random.default_rng(R * 7 + K)
+    plain = _update_law_loops(Reductions, R, K)
+    lib = _compiled(_update_law_loops(CReductions, R, K), tmp_path)
+    for _ in range(10):
+        vals = [rng.standard_normal(s) * 10.0 ** rng.uniform(-3, 3) for s in [(R, K), (R, K), (R, K + 1), (R, K + 1), (R, K + 1)]]
+        got, ref = [np.asarray(x) for x in lib(*vals)], [np.asarray(x) for x in plain(*vals)]
+        for p, q in zip(got, ref):
+            assert np.array_equal(p, q)
+        ab, b, v = vals[:3]
+        conv = np.zeros((R, K + 1))
+        for k in range(1, K + 1):
+            conv[:, k] = b[:, k - 1] * v[:, 0] + sum(ab[:, j] * v[:, k - j] for j in range(k))
+        scale = (np.abs(ab).sum(axis=1) + np.abs(b).sum(axis=1)).max() * np.abs(v).max()
+        assert np.max(np.abs(got[0] - conv)) <= 1e-14 * scale
+        np.testing.assert_allclose(got[1].ravel(), np.sum(vals[3] * vals[4], axis=1), rtol=1e-12, atol=0)
+
+
+def _product_graph(R: int, rng) -> tuple[list, list]:
+    """Products like the update law's: data x (R x 7) through a constant sparse factor, a symbolic
+    sparse one and a dense constant, a product onto data; and two that stay CasADi's: one row,
+    and a result with a column that has no nonzeros."""
+    x, y, z = ca.MX.sym("x", R, 7), ca.MX.sym("y", ca.Sparsity.lower(7)), ca.MX.sym("z", R, 3)
+    S = ca.sparsify(ca.DM(rng.standard_normal((7, 7)) * (rng.random((7, 7)) < 0.4) + np.eye(7)))
+    D = ca.DM(rng.standard_normal((7, 3)))
+    gap = ca.horzcat(y[:, :2], ca.MX(7, 1))  # its second product has a structurally zero column
+    chain = ca.mtimes(ca.mtimes(ca.mtimes(x, S), y), D) + ca.mtimes(ca.sin(x), D) * z
+    return [x, y, z], [chain, ca.mtimes(x[0, :], D), ca.mtimes(x, gap)]
+
+
+@needs_cc
+@pytest.mark.parametrize("R", [1, 2, 8, 13, 17, 26, 50])
+def test_c_products_are_casadis_products(R, tmp_path):
+    """with_c_products: every product with a dense left factor of >= 2 rows and a dense result
+    becomes a C loop (CasADi's product kernels are left only for the two others in the generated
+    C), and the compiled graph = the plain one bit for bit, row counts below, at and above the
+    blocks of sixteen and eight (26 = 16 + 8 + 2)."""
+    rng = np.random.default_rng(R)
+    ins, outs = _product_graph(R, rng)
+    plain = ca.Function("chain", ins, outs)
+    fn = ca.Function("chain", ins, with_c_products(ins, outs))
+    loops = sum(fn.instruction_id(k) == ca.OP_CALL for k in range(fn.n_instructions()))
+    assert loops == (4 if R >= 2 else 0)
+    lib = _compiled(fn, tmp_path)
+    body = (tmp_path / "chain.c").read_text().split("static int casadi_f0(")[1]
+    assert body.count("casadi_mtimes") == (2 if R >= 2 else 6)  # only the two left to CasADi
+    for _ in range(10):
+        vals = [rng.standard_normal((R, 7)), np.tril(rng.standard_normal((7, 7))), rng.standard_normal((R, 3))]
+        for p, q in zip(lib(*vals), plain(*vals)):
+            assert np.array_equal(np.asarray(p), np.asarray(q))

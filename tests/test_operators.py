@@ -8,10 +8,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from toolkit.ckernel import Reductions
 from toolkit.cx import Cx
 from toolkit.fourier import angular_dft, angular_idft, half_spectrum, real_dft_factors
 from toolkit.network import from_angular_modes, to_angular_modes
-from toolkit.operators import convolution_function, sine_factors
+from toolkit.operators import convolve, sine_factors
 
 RNG = np.random.default_rng(7)
 
@@ -81,11 +82,25 @@ def test_sine_factors_refuse_a_matrix_without_the_symmetry():
 
 
 @pytest.mark.parametrize("K", [1, 2, 7, 20])
-def test_convolution_sweep_equals_the_two_sums(K):
-    a, b, v = RNG.standard_normal(K), RNG.standard_normal(K), RNG.standard_normal(K + 1)
-    ref = np.array([sum(a[d] * v[k - d] + b[d] * v[k - d - 1] for d in range(k)) for k in range(K + 1)])
-    got = np.asarray(convolution_function(K)(a, b, v)).ravel()
-    assert np.abs(got - ref).max() <= 1e-14 * (np.abs(a).sum() + np.abs(b).sum()) * np.abs(v).max()
+@pytest.mark.parametrize("complex_kernels", [False, True])
+def test_convolution_sweep_equals_the_two_sums(K, complex_kernels):
+    """`convolve` (modes as rows, the one-sweep form of `convolution_function`) against the two
+    product-integration sums written out in numpy, complex data, real and complex kernels."""
+    R = 3
+    cplx = lambda shape: RNG.standard_normal(shape) + 1j * RNG.standard_normal(shape)
+    a, b, v = cplx((R, K)), cplx((R, K)), cplx((R, K + 1))
+    if not complex_kernels:
+        a, b = a.real + 0j, b.real + 0j
+    ref = np.array(
+        [[sum(a[r, d] * v[r, k - d] + b[r, d] * v[r, k - d - 1] for d in range(k)) for k in range(K + 1)] for r in range(R)]
+    )
+    syms = [ca.MX.sym(n, R, K + 1) for n in ("vr", "vi")]
+    kern = lambda x: Cx(ca.DM(x.real), ca.DM(x.imag) if complex_kernels else None)
+    out = convolve(kern(a), kern(b), Cx(*syms), Reductions.convolve_rows)
+    got = ca.Function("f", syms, [out.re, out.im])(v.real, v.imag)
+    got = np.asarray(got[0]) + 1j * np.asarray(got[1])
+    scale = (np.abs(a).sum(axis=1) + np.abs(b).sum(axis=1)).max() * np.abs(v).max()
+    assert np.abs(got - ref).max() <= 1e-14 * scale
 
 
 @pytest.mark.parametrize("N", [7, 13, 24, 50])

@@ -218,13 +218,14 @@ def controller_function(design: Design, kernels: str = "network", function: str 
 
 def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
     """The Function handed to CasADi's CodeGenerator: `controller_function`'s, except that the
-    law's reductions are C loops (toolkit/ckernel.py; same name and signature)."""
+    law's reductions, the update law's convolution and per-mode sums and the products are C loops
+    (toolkit/ckernel.py; same name, signature and arithmetic)."""
     c = _controller(design, kernels)
     if function == "law_fixed":
         return c.law_fixed_function(c_loops=True)
     if function == "law_gains":
         return c.law_gains_function(c_loops=True)
-    return getattr(c, {"step": "step_function_c", "law": "law_function_c", "gains": "gain_function"}[function])
+    return getattr(c, {"step": "step_function_c", "law": "law_function_c", "gains": "gain_function_c"}[function])
 
 
 # ---------------------------------------------------------------------------- the hash

@@ -31,7 +31,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .ckernel import CReductions, Reductions, straight_line
+from .ckernel import CReductions, Reductions, straight_line, with_c_products
 from .cx import Cx
 from .design import Design
 from .fieldlaw import KERNEL_FAMILIES, FieldLaw
@@ -141,14 +141,15 @@ class Controller:
         Phi, Phi_all, U = self._law_modes(name, u, th, law.gains(arrays, dhat), c_loops)
         out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
+            red = CReductions if c_loops else Reductions
             phi = law.phi(u)
             th = self._used_columns(law, th)
-            full = Cx(ca.vertcat(th.re, Phi.re), ca.vertcat(th.im, Phi.im))
+            rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
             phi_ln = law.modal_phi(phi)
             pred = law.predicted(arrays, phi_ln)
-            h = law.transformation(arrays, dhat, phi_ln, full, predicted=pred)
-            p1 = law.p1(arrays, phi_ln, full[0, :], predicted=pred)
-            out.update(h=h, P1=p1, tau=law.tau(h, p1), phi_ln=phi_ln)
+            h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred, reductions=red)
+            p1 = law.p1(arrays, phi_ln, rows[:, 0], predicted=pred)
+            out.update(h=h, P1=p1, tau=law.tau(h, p1, red), phi_ln=phi_ln)
         return out
 
     @cached_property
@@ -180,10 +181,12 @@ class Controller:
             step = rho * projection(dhat[i], drive[i], dl.lower, dl.upper) * ts
             nxt.append(ca.fmin(ca.fmax(dhat[i] + step, dl.lower), dl.upper))
         Uu, Uz, Pu, Pz = ou["U"], oz["U"], ou["Phi"], oz["Phi"]
+        ins = [x, y, z, a, b, c, d, dhat, ts]
+        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt)]
         return ca.Function(
             "controller_step",
-            [x, y, z, a, b, c, d, dhat, ts],
-            [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt)],
+            ins,
+            with_c_products(ins, outs) if c_loops else outs,
             ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat", "Ts"],
             ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im", "tau", "dhat_next"],
         )
@@ -217,10 +220,12 @@ class Controller:
         pos = self._positions(x, y, z)
         ou = self._field_outputs("u", pos["u"], Cx(a, b), dhat[0], False, c_loops)
         oz = self._field_outputs("z", pos["z"], Cx(c, d), dhat[1], False, c_loops)
+        ins = [x, y, z, a, b, c, d, dhat]
+        outs = [*ou["U"].parts(), oz["U"].parts()[0], *ou["Phi"].parts(), *oz["Phi"].parts()]
         return ca.Function(
             "control_law",
-            [x, y, z, a, b, c, d, dhat],
-            [*ou["U"].parts(), oz["U"].parts()[0], *ou["Phi"].parts(), *oz["Phi"].parts()],
+            ins,
+            with_c_products(ins, outs) if c_loops else outs,
             [*_LAW_IN, "dhat"],
             _LAW_OUT,
         )
@@ -264,8 +269,18 @@ class Controller:
         of u, then of z): everything of the law that depends on Dh.  `control_law_gains` with
         these gains is the control law at Dh; computing them once per new Dh (after the update,
         before the next sample) takes the kernels off the sample's critical path."""
+        return self._gains(c_loops=False)
+
+    @cached_property
+    def gain_function_c(self) -> ca.Function:
+        """`gain_function` with its products as C loops (`ckernel.with_c_products`), for code
+        generation only; the generated C equals `gain_function` bit for bit."""
+        return self._gains(c_loops=True)
+
+    def _gains(self, c_loops: bool) -> ca.Function:
         dhat, gains = self._symbolic_gains
         outs = [getattr(gains[name][key], part) for name, key, part, _ in self.gain_layout]
+        outs = with_c_products([dhat], outs) if c_loops else outs
         return ca.Function("controller_gains", [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))
 
     def _law_from_gains(self, gains: dict, c_loops: bool):
@@ -288,6 +303,7 @@ class Controller:
             names = self.gain_names(self.gain_layout)
             syms = [ca.MX.sym(n, *shape) for n, (*_, shape) in zip(names, self.gain_layout)]
             ins, outs = self._law_from_gains(self._gains_from_parts(syms), c_loops)
+            outs = with_c_products(ins + syms, outs) if c_loops else outs
             cache[c_loops] = ca.Function(
                 "control_law_gains", ins + syms, outs, _LAW_IN + names, _LAW_OUT
             )
@@ -308,6 +324,7 @@ class Controller:
             raise ValueError(f"dhat = {dh} is outside [delay.lower, delay.upper] = [{lo}, {hi}]")
         values = [ca.DM(v) for v in self.gain_function.call([ca.DM([dh, dh])])]
         ins, outs = self._law_from_gains(self._gains_from_parts(values), c_loops)
+        outs = with_c_products(ins, outs) if c_loops else outs
         fn = ca.Function("control_law_fixed", ins, outs, _LAW_IN, _LAW_OUT)
         cache[dh, c_loops] = fn
         return fn
@@ -330,7 +347,7 @@ class Controller:
         fn = ca.Function(
             f"field_{name}",
             [pr, pi, tr, ti, dhat],
-            [*out["Phi"].parts(), *full(out["h"]).parts(), *full(out["P1"].T()).parts(), *full(p1b.T()).parts(), out["tau"]],
+            [*out["Phi"].parts(), *full(out["h"].T()).parts(), *full(out["P1"].T()).parts(), *full(p1b.T()).parts(), out["tau"]],
             ["pos_re", "pos_im", "vt_re", "vt_im", "dhat"],
             ["Phi_re", "Phi_im", "h_re", "h_im", "P1_re", "P1_im", "P1B_re", "P1B_im", "tau"],
         )

@@ -24,12 +24,14 @@ from .operators import (
     dense_as_sparse,
     flush_tiny,
     mass_matrix,
+    outer,
     powers,
     psi_matrix,
     psi_numpy,
     rowsum,
     sine_factors,
     sparse_const,
+    tile,
 )
 
 __all__ = ["FieldLaw", "KERNEL_FAMILIES", "history_weights"]
@@ -197,7 +199,7 @@ class FieldLaw:
         e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
         Fu = flush_tiny(powers(Cx(e_mu), K)).re  # U x (K+1)
         Z = (Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))) * (dhat * d)  # U x I
-        eZ = flush_tiny(Cx(e_mu) @ e_sig.T())  # e^Z, separable
+        eZ = flush_tiny(outer(Cx(e_mu), e_sig.T()))  # e^Z, separable
         p0, p1 = psi_matrix(Z, eZ, self.small_pairs)
         rowcoef = const(ser.input_gain * ser.gain * d).T()  # c_l Delta
         ones = Cx(ca.DM.ones(U, 1))
@@ -281,7 +283,7 @@ class FieldLaw:
         A, B, G1 = arrays["A"], arrays["B"], arrays["G1"]
         F = Cx(arrays["F"])
         den = 1.0 - A[:, 0] * dhat  # Nm x 1
-        scale = (dhat / den) @ Cx(ca.DM.ones(1, K))  # Nm x K
+        scale = tile(dhat / den, 1, K)  # Nm x K
         # history_weights: vartheta(tau_0) meets B at lag K-1; vartheta(tau_k), k >= 1, B at lag
         # K-1-k and A at lag K-k
         lagged = lambda X, lags: X[:, lags]
@@ -343,16 +345,18 @@ class FieldLaw:
         k1 = self.K + 1
         return both[:, :k1], both[:, k1:]
 
-    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_full: Cx, predicted=None) -> Cx:
-        """h_n(tau_k), (K+1) x N (equ-transformation2), theta_full including row K = Phi;
-        predicted: `predicted(arrays, phi_ln)` if already formed (shared with `p1`)."""
-        A, B, F = arrays["A"].T(), arrays["B"].T(), arrays["F"]
-        conv = convolve(self.K, self.Nm, A, B, theta_full)
-        pred = (predicted if predicted is not None else self.predicted(arrays, phi_ln))[0] * Cx(F)
-        return theta_full - conv * dhat - pred.T()
+    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_rows: Cx, predicted=None, reductions=Reductions) -> Cx:
+        """h_n(tau_k), Nm x (K+1) (modes as rows) (equ-transformation2), from theta_rows
+        (vartheta_n(tau_k), Nm x (K+1), column K = Phi); predicted: `predicted(arrays, phi_ln)` if
+        already formed (shared with `p1`); reductions: the convolution's plain CasADi form or its
+        C loop (`ckernel`)."""
+        conv = convolve(arrays["A"], arrays["B"], theta_rows, reductions.convolve_rows)
+        pred = (predicted if predicted is not None else self.predicted(arrays, phi_ln))[0] * Cx(arrays["F"])
+        return theta_rows - conv * dhat - pred
 
     def p1(self, arrays: dict, phi_ln: Cx, theta0: Cx, phidot_ln: Cx | None = None, predicted=None) -> Cx:
-        """P1_n(tau_k), Nm x (K+1) (modes as rows).  Form A (plant variables, SPEC section 6) unless
+        """P1_n(tau_k), Nm x (K+1) (modes as rows); theta0: vartheta_n(0), Nm x 1.  Form A (plant
+        variables, SPEC section 6) unless
         phidot_ln is given, then form B: int gamma_n(s, tau) d_t phi_n dtau with d_t phi from the
         network.  Form A: sum_l g_l E_l(k) ((sigma_l - mu_n) phi_nl + b_l vartheta_n(0)) F_n(k)."""
         F = Cx(arrays["F"])
@@ -363,16 +367,17 @@ class FieldLaw:
         ser = self.series
         ig = const(ser.input_gain * ser.gain).T() @ arrays["E"]  # 1 x (K+1): sum_l b_l g_l E_l(k)
         mu = const(self.mu) @ Cx(ca.DM.ones(1, self.K + 1))
-        return (weighted - mu * plain + theta0.T() @ ig) * F
+        return (weighted - mu * plain + outer(theta0, ig)) * F
 
-    def tau(self, h: Cx, p1: Cx):
+    def tau(self, h: Cx, p1: Cx, reductions=Reductions):
         """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval; a real field's
-        modes +-n are counted through their multiplicity); h is (K+1) x Nm, p1 Nm x (K+1)."""
+        modes +-n are counted through their multiplicity); h and p1 are Nm x (K+1) (modes as
+        rows); the per-mode sums through `reductions.row_dots`."""
         Mm = ca.sparsify(ca.DM(mass_matrix(self.K)))  # symmetric: (M P1_n)^T = P1^T M
-        per_mode = ca.sum1(h.re * ca.mtimes(p1.re, Mm).T)
+        per_mode = reductions.row_dots(h.re, ca.mtimes(p1.re, Mm))
         if h.im is not None and p1.im is not None:
-            per_mode += ca.sum1(h.im * ca.mtimes(p1.im, Mm).T)
-        return -4.0 * np.pi * ca.mtimes(per_mode, ca.DM(self.multiplicity))
+            per_mode += reductions.row_dots(h.im, ca.mtimes(p1.im, Mm))
+        return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
 
     def network_rate(self, u: Cx) -> Cx:
         """d_t phi on the interior rings from the network's central differences (equ-disu)."""

@@ -29,6 +29,8 @@ __all__ = [
     "convolution_function",
     "convolve",
     "add_to_first_column",
+    "tile",
+    "outer",
 ]
 
 
@@ -229,37 +231,48 @@ def dense_as_sparse(mat) -> Cx:
 
 @cache
 def convolution_function(K: int) -> ca.Function:
-    """c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1]: the product integration of p_n against
-    a piecewise-linear vartheta on every node at once (one mode; real parts).  Written as
-    c[k] = sum_{j<k} (a[j] + b[j-1]) v[k-j] + b[k-1] v[0] (b[-1] = 0): one Toeplitz sweep,
-    half the multiply-adds of the two sums."""
-    a, b, v = ca.SX.sym("a", K), ca.SX.sym("b", K), ca.SX.sym("v", K + 1)
-    ab = [a[0]] + [a[j] + b[j - 1] for j in range(1, K)]
+    """c[0] = 0, c[k] = b[k-1] v[0] + sum_{j<k} ab[j] v[k-j], added left to right (k >= 1), with
+    ab[j] = a[j] + b[j-1] (b[-1] = 0): c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1], the product
+    integration of p_n against a piecewise-linear vartheta on every node at once (one mode; real
+    parts), as one Toeplitz sweep (half the multiply-adds of the two sums).  The order of
+    additions is `ckernel.convolution_rows_c`'s: the reference of the C loop."""
+    ab, b, v = ca.SX.sym("ab", K), ca.SX.sym("b", K), ca.SX.sym("v", K + 1)
     rows = [ca.SX(0)]
     for k in range(1, K + 1):
-        rows.append(_pairwise_sum([b[k - 1] * v[0]] + [ab[j] * v[k - j] for j in range(k)]))
-    return ca.Function("convolve", [a, b, v], [ca.vertcat(*rows)])
+        acc = b[k - 1] * v[0]
+        for j in range(k):
+            acc = acc + ab[j] * v[k - j]
+        rows.append(acc)
+    return ca.Function("convolve", [ab, b, v], [ca.vertcat(*rows)])
 
 
-def _pairwise_sum(terms: list):
-    """Sum as a balanced tree: independent partial sums the CPU overlaps (the C keeps CasADi's
-    order of operations, so a left fold would be one chain of dependent additions)."""
-    while len(terms) > 1:
-        pairs = [terms[i] + terms[i + 1] for i in range(0, len(terms) - 1, 2)]
-        terms = pairs + ([terms[-1]] if len(terms) % 2 else [])
-    return terms[0]
-
-
-def convolve(K: int, N: int, A: Cx, B: Cx, v: Cx) -> Cx:
-    """Per-mode convolution (columns are modes), complex via four (or two) real ones."""
-    fn = convolution_function(K).map(N)
-    out_re = fn(A.re, B.re, v.re)
-    out_im = fn(A.re, B.re, v.im) if v.im is not None else None
+def convolve(A: Cx, B: Cx, v: Cx, real_convolution) -> Cx:
+    """Per-mode convolution `convolution_function` with the modes as rows: A, B (R x K), v and
+    the result R x (K+1); complex through four (or two) real ones, each
+    real_convolution(ab, b, v) (`ckernel.Reductions.convolve_rows` or its C loop)."""
+    K = A.re.shape[1]
+    ab = lambda a, b: a + ca.horzcat(ca.MX.zeros(b.shape[0], 1), b[:, : K - 1])
+    re = (ab(A.re, B.re), B.re)
+    out_re = real_convolution(*re, v.re)
+    out_im = real_convolution(*re, v.im) if v.im is not None else None
     if A.im is not None:
-        out_re = out_re - fn(A.im, B.im, v.im) if v.im is not None else out_re
-        extra = fn(A.im, B.im, v.re)
+        im = (ab(A.im, B.im), B.im)
+        out_re = out_re - real_convolution(*im, v.im) if v.im is not None else out_re
+        extra = real_convolution(*im, v.re)
         out_im = extra if out_im is None else out_im + extra
     return Cx(out_re, out_im)
+
+
+def tile(x: Cx, rows: int, cols: int) -> Cx:
+    """x repeated rows x cols times (copies: a product with ones would run CasADi's dense kernel,
+    one element per innermost loop)."""
+    return x.map(lambda p: ca.repmat(p, rows, cols))
+
+
+def outer(col: Cx, row: Cx) -> Cx:
+    """col @ row for a column and a row, as the elementwise product of their tiles (vectorised C;
+    equal to the product up to the sign of a zero)."""
+    return tile(col, 1, row.re.shape[1]) * tile(row, col.re.shape[0], 1)
 
 
 def add_to_first_column(X: Cx, col: Cx) -> Cx:
