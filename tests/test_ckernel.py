@@ -4,15 +4,20 @@ reductions, the SX FFT against numpy's FFT, and the straight-line SX tail agains
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from toolkit import codegen
-from toolkit.ckernel import CReductions, Reductions, straight_line, with_c_products
+from toolkit.ckernel import CReductions, Reductions, straight_line
+from toolkit.controller import Controller
+from toolkit.cproducts import with_c_products
 from toolkit.cx import Cx
+from toolkit.design import load_design
 from toolkit.fourier import angular_dft, angular_dft_columns, angular_idft, fft_scalars, real_dft_factors
 from toolkit.network import from_angular_modes, to_angular_modes
 
@@ -21,6 +26,7 @@ try:
 except codegen.CompilerNotFound:
     CC = None
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler on this machine")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _compiled(fn: ca.Function, tmp_path) -> ca.Function:
@@ -257,3 +263,32 @@ def test_c_products_are_casadis_products(R, tmp_path):
         vals = [rng.standard_normal((R, 7)), np.tril(rng.standard_normal((7, 7))), rng.standard_normal((R, 3))]
         for p, q in zip(lib(*vals), plain(*vals)):
             assert np.array_equal(np.asarray(p), np.asarray(q))
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    "design,kernels,M", [("complex-spiral", "network", 9), ("complex-spiral", "continuum", 9), ("paper", "network", 13)]
+)
+def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
+    """FieldLaw.tau_c (the convolution and the fused h / P1 / per-mode sums as C loops) compiled =
+    FieldLaw.tau of transformation and p1 (the plain graph) bit for bit, both fields, real and
+    complex kernels (the continuum series of the complex design are complex); tau is not zero."""
+    d = load_design(ROOT / "designs" / f"{design}.toml")
+    d = d.replace(grid=dataclasses.replace(d.grid, M=M, N=8, actuator_nodes=9))
+    ctrl = Controller(d, kernels)
+    rng = np.random.default_rng(M)
+    for name, law in ctrl.laws.items():
+        I = len(law.series.sigma)
+        syms = [ca.MX.sym(f"{s}{p}", law.Nm, n) for s, n in (("v", law.K + 1), ("f", I)) for p in ("r", "i")]
+        dhat = ca.MX.sym("dhat")
+        rows, phi_ln = Cx(syms[0], syms[1]), Cx(syms[2], syms[3])
+        arrays = law.kernel_arrays(dhat)
+        pred = law.predicted(arrays, phi_ln)
+        h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred)
+        plain = ca.Function("plain", [*syms, dhat], [law.tau(h, law.p1(arrays, phi_ln, rows[:, 0], predicted=pred))])
+        fused = _compiled(ca.Function(f"tail_{name}", [*syms, dhat], [law.tau_c(arrays, dhat, rows, pred)]), tmp_path)
+        for _ in range(10):
+            vals = [rng.standard_normal(s.shape) * 10.0 ** rng.uniform(-2, 2) for s in syms]
+            dh = rng.uniform(d.delay.lower, d.delay.upper)
+            a, b = float(plain(*vals, dh)), float(fused(*vals, dh))
+            assert a == b and a != 0.0

@@ -14,33 +14,25 @@ reference, and the compiled C equals it bit for bit (tests/test_ckernel.py,
 tests/test_codegen.py).
 
 Both reductions take the data as a dense R x C matrix (column-major, as CasADi stores it) and a
-constant; the data pointer may be null (CasADi's convention for an all-zero input).
+constant; the data pointer may be null (CasADi's convention for an all-zero input).  The two
+classes also carry the update law's per-mode sums and convolution (`row_dots`, `convolve_rows`:
+the loops are in `cupdate`), so that one argument chooses the plain or the C form of all of them.
 `straight_line` wraps short-vector work (the law's 1 x N transforms) in an SX Function, whose C is
 straight-line code rather than loops over sparsity tables.
 """
 
 from __future__ import annotations
 
-import hashlib
 from functools import cache
 
 import casadi as ca
 import numpy as np
 
+from .cupdate import convolution_rows_c, row_dots_c
 from .cx import Cx
 from .operators import convolution_function
 
-__all__ = [
-    "CReductions",
-    "Reductions",
-    "column_dots_c",
-    "convolution_rows_c",
-    "product_c",
-    "row_dots_c",
-    "straight_line",
-    "weighted_column_sums_c",
-    "with_c_products",
-]
+__all__ = ["CReductions", "Reductions", "column_dots_c", "straight_line", "weighted_column_sums_c"]
 
 #: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
 _OPTS = {"jit": False, "buffered": False}
@@ -107,166 +99,6 @@ def weighted_column_sums_c(R: int, C: int, cols: int) -> ca.Function:
     return ca.Function.jit(
         f"fx_wsum_{R}x{C}_{cols}", body, ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, cols)], _OPTS
     )
-
-
-@cache
-def row_dots_c(R: int, C: int) -> ca.Function:
-    """fx_rowdot_RxC(a[R x C], b[R x C]) -> dots[R]: dots_i = sum_j a_ij b_ij, added in the order
-    j = 0, 1, ..., C-1 (one running sum per row; the loop over the rows is innermost, contiguous
-    in CasADi's column-major storage, and gcc vectorises it): the per-mode inner products of the
-    update law (equ-tau), modes as rows.  A null pointer (an all-zero input) gives zeros."""
-    body = (
-        "  casadi_int i, j;\n"
-        "  const casadi_real *pa, *pb;\n"
-        "  if (!dots) return 0;\n"
-        f"  if (!a || !b) {{ for (i = 0; i < {R}; ++i) dots[i] = 0; return 0; }}\n"
-        f"  for (i = 0; i < {R}; ++i) dots[i] = a[i] * b[i];\n"
-        f"  for (j = 1; j < {C}; ++j) {{\n"
-        f"    pa = a + j * {R};\n    pb = b + j * {R};\n"
-        f"    for (i = 0; i < {R}; ++i) dots[i] += pa[i] * pb[i];\n"
-        "  }\n  return 0;\n"
-    )
-    sp = [ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, C)]
-    return ca.Function.jit(f"fx_rowdot_{R}x{C}", body, ["a", "b"], ["dots"], sp, [ca.Sparsity.dense(R, 1)], _OPTS)
-
-
-@cache
-def convolution_rows_c(R: int, K: int) -> ca.Function:
-    """fx_conv_RxK(ab[R x K], b[R x K], v[R x (K+1)]) -> out[R x (K+1)]: for every row (mode),
-    out[0] = 0 and out[k] = b[k-1] v[0] + ab[0] v[k] + ab[1] v[k-1] + ... + ab[k-1] v[1], added
-    left to right: the product integration of p_n against a piecewise-linear vartheta on every
-    node (`operators.convolution_function`, ab[j] = a[j] + b[j-1]).  Eight rows and two nodes
-    k, k+1 at a time (sixteen independent running sums, which gcc keeps in SSE2 registers; one
-    load of ab[j] serves both nodes), the remaining rows one node at a time, each sum in the same
-    order.  A null pointer (an all-zero input) reads as zeros."""
-    blk = 8 * (R // 8)
-    body = (
-        "  casadi_int i, j, k, l, sab, sb, sv;\n"
-        f"  static const casadi_real zeros[{R}] = {{0}};\n"
-        "  casadi_real s[8], t[8], a;\n"
-        "  const casadi_real *pab, *pb, *pv;\n"
-        "  if (!out) return 0;\n"
-        f"  sab = ab ? {R} : 0;\n  sb = b ? {R} : 0;\n  sv = v ? {R} : 0;\n"
-        "  pab = ab ? ab : zeros;\n  pb = b ? b : zeros;\n  pv = v ? v : zeros;\n"
-        f"  for (i = 0; i < {R}; ++i) out[i] = 0;\n"
-        f"  for (i = 0; i < {blk}; i += 8) {{\n"
-        f"    for (k = 1; k + 1 <= {K}; k += 2) {{  /* nodes k and k + 1 */\n"
-        "      for (l = 0; l < 8; ++l) s[l] = pb[i + l + (k - 1) * sb] * pv[i + l];\n"
-        "      for (l = 0; l < 8; ++l) t[l] = pb[i + l + k * sb] * pv[i + l];\n"
-        "      for (j = 0; j < k; ++j) {\n"
-        "        for (l = 0; l < 8; ++l) s[l] += pab[i + l + j * sab] * pv[i + l + (k - j) * sv];\n"
-        "        for (l = 0; l < 8; ++l) t[l] += pab[i + l + j * sab] * pv[i + l + (k + 1 - j) * sv];\n"
-        "      }\n"
-        "      for (l = 0; l < 8; ++l) t[l] += pab[i + l + k * sab] * pv[i + l + sv];\n"
-        f"      for (l = 0; l < 8; ++l) out[i + l + k * {R}] = s[l];\n"
-        f"      for (l = 0; l < 8; ++l) out[i + l + (k + 1) * {R}] = t[l];\n"
-        "    }\n"
-        f"    for (; k <= {K}; ++k) {{  /* the last node when K is odd */\n"
-        "      for (l = 0; l < 8; ++l) s[l] = pb[i + l + (k - 1) * sb] * pv[i + l];\n"
-        "      for (j = 0; j < k; ++j)\n"
-        "        for (l = 0; l < 8; ++l) s[l] += pab[i + l + j * sab] * pv[i + l + (k - j) * sv];\n"
-        f"      for (l = 0; l < 8; ++l) out[i + l + k * {R}] = s[l];\n"
-        "    }\n  }\n"
-        f"  for (i = {blk}; i < {R}; ++i) {{\n"
-        f"    for (k = 1; k <= {K}; ++k) {{\n"
-        "      a = pb[i + (k - 1) * sb] * pv[i];\n"
-        "      for (j = 0; j < k; ++j) a += pab[i + j * sab] * pv[i + (k - j) * sv];\n"
-        f"      out[i + k * {R}] = a;\n"
-        "    }\n  }\n"
-        "  return 0;\n"
-    )
-    sp = [ca.Sparsity.dense(R, K), ca.Sparsity.dense(R, K), ca.Sparsity.dense(R, K + 1)]
-    return ca.Function.jit(f"fx_conv_{R}x{K}", body, ["ab", "b", "v"], ["out"], sp, [ca.Sparsity.dense(R, K + 1)], _OPTS)
-
-
-def _int_array(name: str, values) -> str:
-    vals = ", ".join(str(int(v)) for v in values)
-    return f"  static const casadi_int {name}[{len(values)}] = {{{vals}}};\n"
-
-
-def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
-    """fx_mm_RxI_<pattern>(x[R x I], y[sp], z[R x C]) -> out[R x C]: out = z + x y for a dense x
-    and y of sparsity sp (I x C), in the order of CasADi's own kernel (z, then for each column j
-    of y and each of its nonzeros y_kj, k ascending, the column z_j += x_k y_kj): bit for bit
-    CasADi's product.  The row count and the pattern are compile-time constants, so gcc unrolls
-    and vectorises the column update (CasADi's generic kernel runs the same arithmetic 10-15 %
-    slower in the controller step, and its speed there moves with the alignment of its one
-    loop).  A null pointer (an all-zero input) reads as zeros."""
-    if sp.size1() != I:
-        raise ValueError(f"y has {sp.size1()} rows, x has {I} columns")
-    C = sp.size2()
-    colind, row = [int(v) for v in sp.colind()], [int(v) for v in sp.row()]
-    tag = hashlib.sha256(repr((R, I, C, colind, row)).encode()).hexdigest()[:10]
-    return _product_c(R, I, C, tuple(colind), tuple(row), tag)
-
-
-def _column_block(R: int, width: int, first: str) -> str:
-    """C for rows first .. first + width - 1 of column j of out = z + x y: width running sums in
-    s[], each z_ij then the terms of column j of y in the order of its nonzeros."""
-    return (
-        f"      for (l = 0; l < {width}; ++l) s[l] = z ? z[{first} + l + j * {R}] : 0;\n"
-        "      for (kk = colind[j]; kk < colind[j + 1]; ++kk) {\n"
-        f"        xc = x + row[kk] * {R} + {first};\n        yk = y[kk];\n"
-        f"        for (l = 0; l < {width}; ++l) s[l] += xc[l] * yk;\n"
-        "      }\n"
-        f"      for (l = 0; l < {width}; ++l) out[{first} + l + j * {R}] = s[l];\n"
-    )
-
-
-@cache
-def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, tag: str) -> ca.Function:
-    # sixteen rows per block: sixteen independent sums, eight SSE2 registers (or four AVX, two
-    # AVX-512 ones: with eight rows, -march=native made one AVX-512 register a dependent chain)
-    big = 16 * (R // 16)
-    blocks = f"    for (b = 0; b < {big}; b += 16) {{\n" + _column_block(R, 16, "b") + "    }\n" if big else ""
-    left = R - big
-    if left >= 8:
-        blocks += "    {\n" + _column_block(R, 8, str(big)) + "    }\n"
-        big, left = big + 8, left - 8
-    if left:
-        blocks += "    {\n" + _column_block(R, left, str(big)) + "    }\n"
-    body = (
-        "  casadi_int b, j, kk, l;\n"
-        + _int_array("colind", colind)
-        + _int_array("row", row or (0,))
-        + "  const casadi_real *xc;\n  casadi_real yk, s[16];\n"
-        "  if (!out) return 0;\n"
-        "  if (!x || !y) {\n"
-        f"    for (l = 0; l < {R * C}; ++l) out[l] = z ? z[l] : 0;\n"
-        "    return 0;\n  }\n"
-        f"  for (j = 0; j < {C}; ++j) {{\n" + blocks + "  }\n  (void)b;\n  return 0;\n"
-    )
-    sp = ca.Sparsity(I, C, list(colind), list(row))
-    return ca.Function.jit(
-        f"fx_mm_{R}x{I}_{tag}",
-        body,
-        ["x", "y", "z"],
-        ["out"],
-        [ca.Sparsity.dense(R, I), sp, ca.Sparsity.dense(R, C)],
-        [ca.Sparsity.dense(R, C)],
-        _OPTS,
-    )
-
-
-def with_c_products(ins: list, outs: list, min_rows: int = 2) -> list:
-    """outs (MX expressions of ins) with every product x @ y whose left factor x is dense with at
-    least min_rows rows and whose result is dense replaced by `product_c`: the same arithmetic
-    in the same order, for code generation only (the C loops have no evaluation in Python).
-    Products inside called Functions (maps, straight-line code) are left as they are."""
-    probe = ca.Function("probe", ins, outs)
-    nodes, loops = [], []
-    for k in range(probe.n_instructions()):  # topological order: a product's factors come first
-        if probe.instruction_id(k) != ca.OP_MTIMES:
-            continue
-        node = probe.instruction_MX(k)
-        z, x, y = node.dep(0), node.dep(1), node.dep(2)
-        if not (x.sparsity().is_dense() and node.sparsity().is_dense() and x.shape[0] >= min_rows):
-            continue
-        if nodes:  # factors that are themselves replaced products (a chain of sparse factors)
-            z, x, y = ca.graph_substitute([z, x, y], nodes, loops)
-        nodes.append(node)
-        loops.append(product_c(x.shape[0], x.shape[1], y.sparsity())(x, y, ca.densify(z)))
-    return ca.graph_substitute(outs, nodes, loops) if nodes else outs
 
 
 def _bilinear(op, a: Cx, b: Cx) -> Cx:

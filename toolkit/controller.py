@@ -31,7 +31,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .ckernel import CReductions, Reductions, straight_line, with_c_products
+from .ckernel import CReductions, Reductions, straight_line
+from .cproducts import with_c_products
 from .cx import Cx
 from .design import Design
 from .fieldlaw import KERNEL_FAMILIES, FieldLaw
@@ -141,15 +142,17 @@ class Controller:
         Phi, Phi_all, U = self._law_modes(name, u, th, law.gains(arrays, dhat), c_loops)
         out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
-            red = CReductions if c_loops else Reductions
             phi = law.phi(u)
             th = self._used_columns(law, th)
             rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
             phi_ln = law.modal_phi(phi)
             pred = law.predicted(arrays, phi_ln)
-            h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred, reductions=red)
-            p1 = law.p1(arrays, phi_ln, rows[:, 0], predicted=pred)
-            out.update(h=h, P1=p1, tau=law.tau(h, p1, red), phi_ln=phi_ln)
+            if c_loops:  # h, P1 and tau in C loops only: nothing else reads h and P1
+                out.update(tau=law.tau_c(arrays, dhat, rows, pred), phi_ln=phi_ln)
+            else:
+                h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred)
+                p1 = law.p1(arrays, phi_ln, rows[:, 0], predicted=pred)
+                out.update(h=h, P1=p1, tau=law.tau(h, p1), phi_ln=phi_ln)
         return out
 
     @cached_property

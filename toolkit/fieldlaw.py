@@ -10,7 +10,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .ckernel import Reductions
+from .ckernel import CReductions, Reductions
+from .cupdate import update_tail_c
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
@@ -364,10 +365,13 @@ class FieldLaw:
             Eg, _ = self._e_gain(arrays)
             return (phidot_ln @ Eg) * F
         plain, weighted = predicted if predicted is not None else self.predicted(arrays, phi_ln)
-        ser = self.series
-        ig = const(ser.input_gain * ser.gain).T() @ arrays["E"]  # 1 x (K+1): sum_l b_l g_l E_l(k)
         mu = const(self.mu) @ Cx(ca.DM.ones(1, self.K + 1))
-        return (weighted - mu * plain + outer(theta0, ig)) * F
+        return (weighted - mu * plain + outer(theta0, self._input_row(arrays))) * F
+
+    def _input_row(self, arrays: dict) -> Cx:
+        """1 x (K+1): sum_l b_l g_l E_l(k), the weight of vartheta_n(0) in P1 (form A)."""
+        ser = self.series
+        return const(ser.input_gain * ser.gain).T() @ arrays["E"]
 
     def tau(self, h: Cx, p1: Cx, reductions=Reductions):
         """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval; a real field's
@@ -377,6 +381,23 @@ class FieldLaw:
         per_mode = reductions.row_dots(h.re, ca.mtimes(p1.re, Mm))
         if h.im is not None and p1.im is not None:
             per_mode += reductions.row_dots(h.im, ca.mtimes(p1.im, Mm))
+        return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
+
+    def tau_c(self, arrays: dict, dhat, theta_rows: Cx, predicted: tuple[Cx, Cx]):
+        """`tau` of `transformation` and `p1` (form A) with h, P1 and the per-mode sums in one C
+        loop (`ckernel.update_tail_c`) and the convolution in another, for code generation only:
+        the same arithmetic in the same order as the plain graph (bit for bit, tests)."""
+        conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows)
+        plain, weighted = predicted
+        ig = self._input_row(arrays)
+        parts = [theta_rows, conv, plain, weighted]
+        if any(p.re is None or p.im is None for p in parts) or ig.re is None:
+            h = self.transformation(arrays, dhat, None, theta_rows, predicted, CReductions)
+            return self.tau(h, self.p1(arrays, None, theta_rows[:, 0], predicted=predicted), CReductions)
+        Mm = mass_matrix(self.K)
+        tail = update_tail_c(self.Nm, self.K, tuple(self.mu), tuple(Mm.ravel()), ig.im is not None)
+        args = [x for p in parts for x in (p.re, p.im)] + [arrays["F"], ig.re]
+        per_mode = tail(*args, *([ig.im] if ig.im is not None else []), dhat)
         return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
 
     def network_rate(self, u: Cx) -> Cx:

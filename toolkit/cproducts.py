@@ -1,0 +1,111 @@
+"""Every product of the generated code as a C loop of its own: `with_c_products` substitutes
+`product_c` for each product with a dense left factor (data on the left, modes as rows) in a
+graph before code generation.
+
+The loop adds in CasADi's order (bit for bit its product) with the row count and the sparsity
+pattern as constants, sixteen rows of a column summed in registers; CasADi's generic kernel
+runs the same arithmetic about a third slower in the controller step, at a speed that moves
+with the alignment of its one loop (docs/codegen.md).  No evaluation in Python.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from functools import cache
+
+import casadi as ca
+
+__all__ = ["product_c", "with_c_products"]
+
+#: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
+_OPTS = {"jit": False, "buffered": False}
+
+
+def _int_array(name: str, values) -> str:
+    vals = ", ".join(str(int(v)) for v in values)
+    return f"  static const casadi_int {name}[{len(values)}] = {{{vals}}};\n"
+
+
+def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
+    """fx_mm_RxI_<pattern>(x[R x I], y[sp], z[R x C]) -> out[R x C]: out = z + x y for a dense x
+    and y of sparsity sp (I x C), in the order of CasADi's own kernel (z, then for each column j
+    of y and each of its nonzeros y_kj, k ascending, the column z_j += x_k y_kj): bit for bit
+    CasADi's product.  The row count and the pattern are compile-time constants, so gcc unrolls
+    and vectorises the column update (CasADi's generic kernel runs the same arithmetic 10-15 %
+    slower in the controller step, and its speed there moves with the alignment of its one
+    loop).  A null pointer (an all-zero input) reads as zeros."""
+    if sp.size1() != I:
+        raise ValueError(f"y has {sp.size1()} rows, x has {I} columns")
+    C = sp.size2()
+    colind, row = [int(v) for v in sp.colind()], [int(v) for v in sp.row()]
+    tag = hashlib.sha256(repr((R, I, C, colind, row)).encode()).hexdigest()[:10]
+    return _product_c(R, I, C, tuple(colind), tuple(row), tag)
+
+
+def _column_block(R: int, width: int, first: str) -> str:
+    """C for rows first .. first + width - 1 of column j of out = z + x y: width running sums in
+    s[], each z_ij then the terms of column j of y in the order of its nonzeros."""
+    return (
+        f"      for (l = 0; l < {width}; ++l) s[l] = z ? z[{first} + l + j * {R}] : 0;\n"
+        "      for (kk = colind[j]; kk < colind[j + 1]; ++kk) {\n"
+        f"        xc = x + row[kk] * {R} + {first};\n        yk = y[kk];\n"
+        f"        for (l = 0; l < {width}; ++l) s[l] += xc[l] * yk;\n"
+        "      }\n"
+        f"      for (l = 0; l < {width}; ++l) out[{first} + l + j * {R}] = s[l];\n"
+    )
+
+
+@cache
+def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, tag: str) -> ca.Function:
+    # sixteen rows per block: sixteen independent sums, eight SSE2 registers (or four AVX, two
+    # AVX-512 ones: with eight rows, -march=native made one AVX-512 register a dependent chain)
+    big = 16 * (R // 16)
+    blocks = f"    for (b = 0; b < {big}; b += 16) {{\n" + _column_block(R, 16, "b") + "    }\n" if big else ""
+    left = R - big
+    if left >= 8:
+        blocks += "    {\n" + _column_block(R, 8, str(big)) + "    }\n"
+        big, left = big + 8, left - 8
+    if left:
+        blocks += "    {\n" + _column_block(R, left, str(big)) + "    }\n"
+    body = (
+        "  casadi_int b, j, kk, l;\n"
+        + _int_array("colind", colind)
+        + _int_array("row", row or (0,))
+        + "  const casadi_real *xc;\n  casadi_real yk, s[16];\n"
+        "  if (!out) return 0;\n"
+        "  if (!x || !y) {\n"
+        f"    for (l = 0; l < {R * C}; ++l) out[l] = z ? z[l] : 0;\n"
+        "    return 0;\n  }\n"
+        f"  for (j = 0; j < {C}; ++j) {{\n" + blocks + "  }\n  (void)b;\n  return 0;\n"
+    )
+    sp = ca.Sparsity(I, C, list(colind), list(row))
+    return ca.Function.jit(
+        f"fx_mm_{R}x{I}_{tag}",
+        body,
+        ["x", "y", "z"],
+        ["out"],
+        [ca.Sparsity.dense(R, I), sp, ca.Sparsity.dense(R, C)],
+        [ca.Sparsity.dense(R, C)],
+        _OPTS,
+    )
+
+
+def with_c_products(ins: list, outs: list, min_rows: int = 2) -> list:
+    """outs (MX expressions of ins) with every product x @ y whose left factor x is dense with at
+    least min_rows rows and whose result is dense replaced by `product_c`: the same arithmetic
+    in the same order, for code generation only (the C loops have no evaluation in Python).
+    Products inside called Functions (maps, straight-line code) are left as they are."""
+    probe = ca.Function("probe", ins, outs)
+    nodes, loops = [], []
+    for k in range(probe.n_instructions()):  # topological order: a product's factors come first
+        if probe.instruction_id(k) != ca.OP_MTIMES:
+            continue
+        node = probe.instruction_MX(k)
+        z, x, y = node.dep(0), node.dep(1), node.dep(2)
+        if not (x.sparsity().is_dense() and node.sparsity().is_dense() and x.shape[0] >= min_rows):
+            continue
+        if nodes:  # factors that are themselves replaced products (a chain of sparse factors)
+            z, x, y = ca.graph_substitute([z, x, y], nodes, loops)
+        nodes.append(node)
+        loops.append(product_c(x.shape[0], x.shape[1], y.sparsity())(x, y, ca.densify(z)))
+    return ca.graph_substitute(outs, nodes, loops) if nodes else outs
