@@ -201,34 +201,30 @@ def test_straight_line_equals_the_direct_expression():
         np.testing.assert_allclose(np.asarray(q), np.asarray(p), rtol=1e-14, atol=1e-14)
 
 
-def _update_law_loops(ops, R: int, K: int) -> ca.Function:
-    """(ab, b, v, a, c) -> (convolution of ab, b against v; row dots of a and c) through `ops`."""
+def _convolution(ops, R: int, K: int) -> ca.Function:
+    """(ab, b, v) -> the convolution of ab, b against v through `ops`."""
     ab, b, v = ca.MX.sym("ab", R, K), ca.MX.sym("b", R, K), ca.MX.sym("v", R, K + 1)
-    a, c = ca.MX.sym("a", R, K + 1), ca.MX.sym("c", R, K + 1)
-    return ca.Function("loops", [ab, b, v, a, c], [ops.convolve_rows(ab, b, v), ops.row_dots(a, c)])
+    return ca.Function("conv", [ab, b, v], [ops.convolve_rows(ab, b, v)])
 
 
 @needs_cc
 @pytest.mark.parametrize("R,K", [(50, 50), (26, 50), (3, 7), (9, 1), (17, 4)])
-def test_update_law_loops_match_casadi(R, K, tmp_path):
-    """The update law's convolution and per-mode sums as C loops (eight rows and two nodes at a
-    time, remainders of rows and of nodes) = their plain CasADi forms bit for bit, and the
-    convolution = its definition written out in numpy to rounding."""
+def test_convolution_loop_matches_casadi(R, K, tmp_path):
+    """The update law's convolution as a C loop (eight rows and two nodes at a time, remainders
+    of rows and of nodes) = its plain CasADi form bit for bit, and = its definition written out
+    in numpy to rounding."""
     rng = np.random.default_rng(R * 7 + K)
-    plain = _update_law_loops(Reductions, R, K)
-    lib = _compiled(_update_law_loops(CReductions, R, K), tmp_path)
+    plain = _convolution(Reductions, R, K)
+    lib = _compiled(_convolution(CReductions, R, K), tmp_path)
     for _ in range(10):
-        vals = [rng.standard_normal(s) * 10.0 ** rng.uniform(-3, 3) for s in [(R, K), (R, K), (R, K + 1), (R, K + 1), (R, K + 1)]]
-        got, ref = [np.asarray(x) for x in lib(*vals)], [np.asarray(x) for x in plain(*vals)]
-        for p, q in zip(got, ref):
-            assert np.array_equal(p, q)
-        ab, b, v = vals[:3]
+        ab, b, v = [rng.standard_normal(s) * 10.0 ** rng.uniform(-3, 3) for s in [(R, K), (R, K), (R, K + 1)]]
+        got = np.asarray(lib(ab, b, v))
+        assert np.array_equal(got, np.asarray(plain(ab, b, v)))
         conv = np.zeros((R, K + 1))
         for k in range(1, K + 1):
             conv[:, k] = b[:, k - 1] * v[:, 0] + sum(ab[:, j] * v[:, k - j] for j in range(k))
         scale = (np.abs(ab).sum(axis=1) + np.abs(b).sum(axis=1)).max() * np.abs(v).max()
-        assert np.max(np.abs(got[0] - conv)) <= 1e-14 * scale
-        np.testing.assert_allclose(got[1].ravel(), np.sum(vals[3] * vals[4], axis=1), rtol=1e-12, atol=0)
+        assert np.max(np.abs(got - conv)) <= 1e-14 * scale
 
 
 def _product_graph(R: int, rng) -> tuple[list, list]:

@@ -15,8 +15,7 @@ tests/test_codegen.py).
 
 Both reductions take the data as a dense R x C matrix (column-major, as CasADi stores it) and a
 constant; the data pointer may be null (CasADi's convention for an all-zero input).  The two
-classes also carry the update law's per-mode sums and convolution (`row_dots`, `convolve_rows`:
-the loops are in `cupdate`), so that one argument chooses the plain or the C form of all of them.
+classes also carry the update law's convolution (`convolve_rows`; its loop is in `cupdate`).
 `straight_line` wraps short-vector work (the law's 1 x N transforms) in an SX Function, whose C is
 straight-line code rather than loops over sparsity tables.
 """
@@ -28,7 +27,7 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
-from .cupdate import convolution_rows_c, row_dots_c
+from .cupdate import convolution_rows_c
 from .cx import Cx
 from .operators import convolution_function
 
@@ -161,15 +160,6 @@ class Reductions:
         return _bilinear(op, W, X)
 
     @staticmethod
-    def row_dots(a: ca.MX, b: ca.MX) -> ca.MX:
-        """sum_j a_ij b_ij (R x 1) of two real R x C matrices, in `row_dots_c`'s order."""
-        prod = a * b
-        acc = prod[:, 0]
-        for j in range(1, a.shape[1]):
-            acc = acc + prod[:, j]
-        return acc
-
-    @staticmethod
     def convolve_rows(ab: ca.MX, b: ca.MX, v: ca.MX) -> ca.MX:
         """`convolution_rows_c` (R x (K+1)) as the SX Function of one mode
         (`operators.convolution_function`, the same order of additions) mapped over the rows."""
@@ -208,11 +198,6 @@ class CReductions:
             return weighted_column_sums_c(R, C, gain.shape[1])(ca.densify(gain), data)
 
         return _bilinear(loop, W, X)
-
-    @staticmethod
-    def row_dots(a: ca.MX, b: ca.MX) -> ca.MX:
-        """`Reductions.row_dots` through `row_dots_c`."""
-        return row_dots_c(*a.shape)(a, b)
 
     @staticmethod
     def convolve_rows(ab: ca.MX, b: ca.MX, v: ca.MX) -> ca.MX:

@@ -218,8 +218,8 @@ def controller_function(design: Design, kernels: str = "network", function: str 
 
 def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
     """The Function handed to CasADi's CodeGenerator: `controller_function`'s, except that the
-    law's reductions, the update law's convolution and per-mode sums and the products are C loops
-    (toolkit/ckernel.py; same name, signature and arithmetic)."""
+    law's reductions, the update law and the products are C loops (toolkit/ckernel.py, cupdate.py,
+    cproducts.py; same name, signature and arithmetic)."""
     c = _controller(design, kernels)
     if function == "law_fixed":
         return c.law_fixed_function(c_loops=True)

@@ -276,7 +276,7 @@ class Controller:
 
     @cached_property
     def gain_function_c(self) -> ca.Function:
-        """`gain_function` with its products as C loops (`ckernel.with_c_products`), for code
+        """`gain_function` with its products as C loops (`cproducts.with_c_products`), for code
         generation only; the generated C equals `gain_function` bit for bit."""
         return self._gains(c_loops=True)
 

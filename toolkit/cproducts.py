@@ -31,9 +31,9 @@ def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
     and y of sparsity sp (I x C), in the order of CasADi's own kernel (z, then for each column j
     of y and each of its nonzeros y_kj, k ascending, the column z_j += x_k y_kj): bit for bit
     CasADi's product.  The row count and the pattern are compile-time constants, so gcc unrolls
-    and vectorises the column update (CasADi's generic kernel runs the same arithmetic 10-15 %
-    slower in the controller step, and its speed there moves with the alignment of its one
-    loop).  A null pointer (an all-zero input) reads as zeros."""
+    and vectorises the column update: 0.17 ns per multiply-add in the controller step, against
+    0.23-0.28 for CasADi's generic kernel, whose speed there moved with the alignment of its one
+    loop (docs/codegen.md).  A null pointer (an all-zero input) reads as zeros."""
     if sp.size1() != I:
         raise ValueError(f"y has {sp.size1()} rows, x has {I} columns")
     C = sp.size2()
@@ -57,8 +57,8 @@ def _column_block(R: int, width: int, first: str) -> str:
 
 @cache
 def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, tag: str) -> ca.Function:
-    # sixteen rows per block: sixteen independent sums, eight SSE2 registers (or four AVX, two
-    # AVX-512 ones: with eight rows, -march=native made one AVX-512 register a dependent chain)
+    # sixteen rows per block (sixteen independent sums, eight SSE2 registers), then eight, then
+    # the rest; blocks of eight alone ran the step 277-281 us against 268-272 (docs/codegen.md)
     big = 16 * (R // 16)
     blocks = f"    for (b = 0; b < {big}; b += 16) {{\n" + _column_block(R, 16, "b") + "    }\n" if big else ""
     left = R - big

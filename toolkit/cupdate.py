@@ -1,11 +1,11 @@
-"""C loops of the update law for the generated code (equ-tau), modes as rows: the per-mode sums,
-the product-integration convolution, and h, P1 and the per-mode sums of tau in one pass.
+"""C loops of the update law for the generated code (equ-tau), modes as rows: the
+product-integration convolution, and h, P1 and the per-mode sums of tau in one pass.
 
 Each is a `casadi.Function.jit` body embedded by CasADi's code generator (as the law's loops of
 `ckernel`), bit for bit its reference in plain CasADi operations: `ckernel.Reductions` for the
-first two, `FieldLaw.transformation`, `p1` and `tau` for the last (tests/test_ckernel.py).  They
-have no evaluation in Python.  Local arrays: at most 8 rows' worth of doubles per loop on the
-stack (3.2 kB for 50 modes); nothing is allocated.
+first, `FieldLaw.transformation`, `p1` and `tau` for the second (tests/test_ckernel.py).  They
+have no evaluation in Python.  Local arrays: at most 8 R doubles on the stack (R modes: 3.2 kB
+for 50, in `update_tail_c`); nothing is allocated.
 """
 
 from __future__ import annotations
@@ -16,31 +16,10 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
-__all__ = ["convolution_rows_c", "row_dots_c", "update_tail_c"]
+__all__ = ["convolution_rows_c", "update_tail_c"]
 
 #: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
 _OPTS = {"jit": False, "buffered": False}
-
-
-@cache
-def row_dots_c(R: int, C: int) -> ca.Function:
-    """fx_rowdot_RxC(a[R x C], b[R x C]) -> dots[R]: dots_i = sum_j a_ij b_ij, added in the order
-    j = 0, 1, ..., C-1 (one running sum per row; the loop over the rows is innermost, contiguous
-    in CasADi's column-major storage, and gcc vectorises it): the per-mode inner products of the
-    update law (equ-tau), modes as rows.  A null pointer (an all-zero input) gives zeros."""
-    body = (
-        "  casadi_int i, j;\n"
-        "  const casadi_real *pa, *pb;\n"
-        "  if (!dots) return 0;\n"
-        f"  if (!a || !b) {{ for (i = 0; i < {R}; ++i) dots[i] = 0; return 0; }}\n"
-        f"  for (i = 0; i < {R}; ++i) dots[i] = a[i] * b[i];\n"
-        f"  for (j = 1; j < {C}; ++j) {{\n"
-        f"    pa = a + j * {R};\n    pb = b + j * {R};\n"
-        f"    for (i = 0; i < {R}; ++i) dots[i] += pa[i] * pb[i];\n"
-        "  }\n  return 0;\n"
-    )
-    sp = [ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, C)]
-    return ca.Function.jit(f"fx_rowdot_{R}x{C}", body, ["a", "b"], ["dots"], sp, [ca.Sparsity.dense(R, 1)], _OPTS)
 
 
 @cache
@@ -115,8 +94,8 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
     each entry 0 + P1_(k-1) M_(k-1,k) + P1_k M_kk + P1_(k+1) M_(k+1,k), CasADi's order), dots =
     sum_k Re h Re y + sum_k Im h Im y, each sum left to right (`FieldLaw.tau`): the same
     arithmetic in the same order as the plain graph, in one pass that keeps three columns of P1
-    (6 R doubles on the stack) instead of some twenty whole-array operations.  mu: the R angular
-    eigenvalues; mass: the (K+1) x (K+1) mass matrix, row-major."""
+    and the running sums (8 R doubles on the stack) instead of some twenty whole-array
+    operations.  mu: the R angular eigenvalues; mass: the (K+1) x (K+1) mass matrix, row-major."""
     M = np.asarray(mass, dtype=float).reshape(K + 1, K + 1)
     if np.any((np.abs(np.subtract.outer(np.arange(K + 1), np.arange(K + 1))) > 1) & (M != 0)):
         raise ValueError("the mass matrix must be tridiagonal")

@@ -346,12 +346,11 @@ class FieldLaw:
         k1 = self.K + 1
         return both[:, :k1], both[:, k1:]
 
-    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_rows: Cx, predicted=None, reductions=Reductions) -> Cx:
+    def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_rows: Cx, predicted=None) -> Cx:
         """h_n(tau_k), Nm x (K+1) (modes as rows) (equ-transformation2), from theta_rows
         (vartheta_n(tau_k), Nm x (K+1), column K = Phi); predicted: `predicted(arrays, phi_ln)` if
-        already formed (shared with `p1`); reductions: the convolution's plain CasADi form or its
-        C loop (`ckernel`)."""
-        conv = convolve(arrays["A"], arrays["B"], theta_rows, reductions.convolve_rows)
+        already formed (shared with `p1`)."""
+        conv = convolve(arrays["A"], arrays["B"], theta_rows, Reductions.convolve_rows)
         pred = (predicted if predicted is not None else self.predicted(arrays, phi_ln))[0] * Cx(arrays["F"])
         return theta_rows - conv * dhat - pred
 
@@ -373,27 +372,27 @@ class FieldLaw:
         ser = self.series
         return const(ser.input_gain * ser.gain).T() @ arrays["E"]
 
-    def tau(self, h: Cx, p1: Cx, reductions=Reductions):
+    def tau(self, h: Cx, p1: Cx):
         """tau = -4 pi sum_n int (1+s) Re(conj h_n P1_n) ds (equ-tau, Parseval; a real field's
         modes +-n are counted through their multiplicity); h and p1 are Nm x (K+1) (modes as
-        rows); the per-mode sums through `reductions.row_dots`."""
+        rows).  Each mode's sum runs over the nodes left to right (`cupdate.update_tail_c`
+        repeats this order)."""
         Mm = ca.sparsify(ca.DM(mass_matrix(self.K)))  # symmetric: (M P1_n)^T = P1^T M
-        per_mode = reductions.row_dots(h.re, ca.mtimes(p1.re, Mm))
+        per_mode = _row_sums(h.re * ca.mtimes(p1.re, Mm))
         if h.im is not None and p1.im is not None:
-            per_mode += reductions.row_dots(h.im, ca.mtimes(p1.im, Mm))
+            per_mode += _row_sums(h.im * ca.mtimes(p1.im, Mm))
         return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
 
     def tau_c(self, arrays: dict, dhat, theta_rows: Cx, predicted: tuple[Cx, Cx]):
         """`tau` of `transformation` and `p1` (form A) with h, P1 and the per-mode sums in one C
-        loop (`ckernel.update_tail_c`) and the convolution in another, for code generation only:
+        loop (`cupdate.update_tail_c`) and the convolution in another, for code generation only:
         the same arithmetic in the same order as the plain graph (bit for bit, tests)."""
         conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows)
         plain, weighted = predicted
         ig = self._input_row(arrays)
         parts = [theta_rows, conv, plain, weighted]
         if any(p.re is None or p.im is None for p in parts) or ig.re is None:
-            h = self.transformation(arrays, dhat, None, theta_rows, predicted, CReductions)
-            return self.tau(h, self.p1(arrays, None, theta_rows[:, 0], predicted=predicted), CReductions)
+            raise ValueError("the update law's C loop takes complex vartheta, convolution and predicted terms")
         Mm = mass_matrix(self.K)
         tail = update_tail_c(self.Nm, self.K, tuple(self.mu), tuple(Mm.ravel()), ig.im is not None)
         args = [x for p in parts for x in (p.re, p.im)] + [arrays["F"], ig.re]
@@ -424,6 +423,14 @@ def history_weights(A: np.ndarray, B: np.ndarray) -> np.ndarray:
         W[:, k] = B[:, K - 1 - k] + (A[:, K - k] if k >= 1 else 0.0)
     W[:, K] = A[:, 0]
     return W
+
+
+def _row_sums(x: ca.MX) -> ca.MX:
+    """sum_j x_ij (R x 1), the columns added left to right (one running sum per row)."""
+    acc = x[:, 0]
+    for j in range(1, x.shape[1]):
+        acc = acc + x[:, j]
+    return acc
 
 
 # ---------------------------------------------------------------------- Cx helpers

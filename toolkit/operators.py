@@ -235,7 +235,7 @@ def convolution_function(K: int) -> ca.Function:
     ab[j] = a[j] + b[j-1] (b[-1] = 0): c[k] = sum_{d<k} a[d] v[k-d] + b[d] v[k-d-1], the product
     integration of p_n against a piecewise-linear vartheta on every node at once (one mode; real
     parts), as one Toeplitz sweep (half the multiply-adds of the two sums).  The order of
-    additions is `ckernel.convolution_rows_c`'s: the reference of the C loop."""
+    additions is `cupdate.convolution_rows_c`'s: the reference of the C loop."""
     ab, b, v = ca.SX.sym("ab", K), ca.SX.sym("b", K), ca.SX.sym("v", K + 1)
     rows = [ca.SX(0)]
     for k in range(1, K + 1):
