@@ -55,28 +55,74 @@ def _column_block(R: int, width: int, first: str) -> str:
     )
 
 
+def _pair_block(R: int, width: int, first: str) -> str:
+    """`_column_block` for the columns j and j + 1 of one pattern: each loaded entry of x serves
+    both (s[] and t[] the two columns' running sums, each in its own order)."""
+    return (
+        f"      for (l = 0; l < {width}; ++l) s[l] = z ? z[{first} + l + j * {R}] : 0;\n"
+        f"      for (l = 0; l < {width}; ++l) t[l] = z ? z[{first} + l + (j + 1) * {R}] : 0;\n"
+        "      for (kk = colind[j], k2 = colind[j + 1]; kk < colind[j + 1]; ++kk, ++k2) {\n"
+        f"        xc = x + row[kk] * {R} + {first};\n        yk = y[kk];\n        y2 = y[k2];\n"
+        f"        for (l = 0; l < {width}; ++l) s[l] += xc[l] * yk;\n"
+        f"        for (l = 0; l < {width}; ++l) t[l] += xc[l] * y2;\n"
+        "      }\n"
+        f"      for (l = 0; l < {width}; ++l) out[{first} + l + j * {R}] = s[l];\n"
+        f"      for (l = 0; l < {width}; ++l) out[{first} + l + (j + 1) * {R}] = t[l];\n"
+    )
+
+
+def _blocks(R: int, sizes: tuple[int, ...], emit) -> str:
+    """The rows in blocks of sizes[0] (a loop), then at most one block of each smaller size."""
+    big = sizes[0] * (R // sizes[0])
+    code = f"    for (b = 0; b < {big}; b += {sizes[0]}) {{\n" + emit(R, sizes[0], "b") + "    }\n" if big else ""
+    left = R - big
+    for size in sizes[1:]:
+        if left >= size:
+            code += "    {\n" + emit(R, size, str(big)) + "    }\n"
+            big, left = big + size, left - size
+    if left:
+        code += "    {\n" + emit(R, left, str(big)) + "    }\n"
+    return code
+
+
+def _groups(colind: tuple, row: tuple) -> tuple[list[int], list[int]]:
+    """(first columns of the pairs j, j + 1 with the same rows, the other columns)."""
+    pattern = lambda j: row[colind[j] : colind[j + 1]]
+    pairs, singles, j, C = [], [], 0, len(colind) - 1
+    while j < C:
+        if j + 1 < C and pattern(j) and pattern(j) == pattern(j + 1):
+            pairs.append(j)
+            j += 2
+        else:
+            singles.append(j)
+            j += 1
+    return pairs, singles
+
+
 @cache
 def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, tag: str) -> ca.Function:
-    # sixteen rows per block (sixteen independent sums, eight SSE2 registers), then eight, then
-    # the rest; blocks of eight alone ran the step 277-281 us against 268-272 (docs/codegen.md)
-    big = 16 * (R // 16)
-    blocks = f"    for (b = 0; b < {big}; b += 16) {{\n" + _column_block(R, 16, "b") + "    }\n" if big else ""
-    left = R - big
-    if left >= 8:
-        blocks += "    {\n" + _column_block(R, 8, str(big)) + "    }\n"
-        big, left = big + 8, left - 8
-    if left:
-        blocks += "    {\n" + _column_block(R, left, str(big)) + "    }\n"
+    # a single column: sixteen rows per block (sixteen independent sums, eight SSE2 registers),
+    # then eight, then the rest (blocks of eight alone ran the step 277-281 us against 268-272);
+    # a pair of columns with one pattern (the predicted terms of the update law interleave
+    # theirs): eight rows per block, sixteen sums, half the loads of x
+    pairs, singles = _groups(colind, row)
+    loop = lambda name, cols, body: (
+        (_int_array(name, cols) + f"  for (g = 0; g < {len(cols)}; ++g) {{\n    j = {name}[g];\n" + body + "  }\n")
+        if cols
+        else ""
+    )
     body = (
-        "  casadi_int b, j, kk, l;\n"
+        "  casadi_int b, g, j, kk, k2, l;\n"
         + _int_array("colind", colind)
         + _int_array("row", row or (0,))
-        + "  const casadi_real *xc;\n  casadi_real yk, s[16];\n"
+        + "  const casadi_real *xc;\n  casadi_real yk, y2, s[16], t[8];\n"
         "  if (!out) return 0;\n"
         "  if (!x || !y) {\n"
         f"    for (l = 0; l < {R * C}; ++l) out[l] = z ? z[l] : 0;\n"
         "    return 0;\n  }\n"
-        f"  for (j = 0; j < {C}; ++j) {{\n" + blocks + "  }\n  (void)b;\n  return 0;\n"
+        + loop("pairs", pairs, _blocks(R, (8,), _pair_block))
+        + loop("singles", singles, _blocks(R, (16, 8), _column_block))
+        + "  (void)b;\n  (void)k2;\n  (void)y2;\n  (void)t;\n  return 0;\n"
     )
     sp = ca.Sparsity(I, C, list(colind), list(row))
     return ca.Function.jit(

@@ -340,11 +340,14 @@ class FieldLaw:
 
     def predicted(self, arrays: dict, phi_ln: Cx) -> tuple[Cx, Cx]:
         """(int gamma_n(s_k, tau) phi_n dtau, the same with gamma's s-derivative kernel): Nm x (K+1)
-        each, from one product phi_ln @ [E g | E g sigma] (modes as rows)."""
+        each, from one product of phi_ln (modes as rows) with the columns of E g and E g sigma
+        interleaved: adjacent columns of one pattern, which the generated C takes in one pass
+        (`cproducts.product_c`)."""
         Eg, Egs = self._e_gain(arrays)
-        both = phi_ln @ _hcat(Eg, Egs)
         k1 = self.K + 1
-        return both[:, :k1], both[:, k1:]
+        order = [c for k in range(k1) for c in (k, k1 + k)]
+        both = phi_ln @ _hcat(Eg, Egs).map(lambda x: x[:, order])
+        return both[:, 0::2], both[:, 1::2]
 
     def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_rows: Cx, predicted=None) -> Cx:
         """h_n(tau_k), Nm x (K+1) (modes as rows) (equ-transformation2), from theta_rows
