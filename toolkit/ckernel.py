@@ -27,15 +27,12 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
+from .cbody import JIT_OPTS
 from .cupdate import convolution_rows_c
 from .cx import Cx
 from .operators import convolution_function
 
 __all__ = ["CReductions", "Reductions", "column_dots_c", "straight_line", "weighted_column_sums_c"]
-
-#: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
-_OPTS = {"jit": False, "buffered": False}
-
 
 def _loop_body(R: int, C: int, r0: int, r1: int, gain_per_column: bool, ref: str | None) -> str:
     """C body: for every column j, dots[j] = sum over rows r0..r1-1 of gain_i (data[i, j] -
@@ -83,7 +80,7 @@ def column_dots_c(R: int, C: int, r0: int = 0, r1: int | None = None, shared_ref
     body = _loop_body(R, C, r0, r1, False, "shared" if shared_ref else "columns")
     sp = [ca.Sparsity.dense(R, 1), ca.Sparsity.dense(R, C), ca.Sparsity.dense(R, 1 if shared_ref else C)]
     name = f"fx_coldot_{R}x{C}_{r0}_{r1}" + ("_s" if shared_ref else "")
-    return ca.Function.jit(name, body, ["gain", "data", "ref"], ["dots"], sp, [ca.Sparsity.dense(1, C)], _OPTS)
+    return ca.Function.jit(name, body, ["gain", "data", "ref"], ["dots"], sp, [ca.Sparsity.dense(1, C)], JIT_OPTS)
 
 
 @cache
@@ -96,7 +93,7 @@ def weighted_column_sums_c(R: int, C: int, cols: int) -> ca.Function:
     body = _loop_body(R, cols, 0, R, True, None)
     sp = [ca.Sparsity.dense(R, cols), ca.Sparsity.dense(R, C)]
     return ca.Function.jit(
-        f"fx_wsum_{R}x{C}_{cols}", body, ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, cols)], _OPTS
+        f"fx_wsum_{R}x{C}_{cols}", body, ["gain", "data"], ["dots"], sp, [ca.Sparsity.dense(1, cols)], JIT_OPTS
     )
 
 

@@ -189,7 +189,7 @@ class Controller:
         return ca.Function(
             "controller_step",
             ins,
-            with_c_products(ins, outs) if c_loops else outs,
+            _generated(ins, outs, c_loops),
             ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im", "dhat", "Ts"],
             ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im", "tau", "dhat_next"],
         )
@@ -228,7 +228,7 @@ class Controller:
         return ca.Function(
             "control_law",
             ins,
-            with_c_products(ins, outs) if c_loops else outs,
+            _generated(ins, outs, c_loops),
             [*_LAW_IN, "dhat"],
             _LAW_OUT,
         )
@@ -283,7 +283,7 @@ class Controller:
     def _gains(self, c_loops: bool) -> ca.Function:
         dhat, gains = self._symbolic_gains
         outs = [getattr(gains[name][key], part) for name, key, part, _ in self.gain_layout]
-        outs = with_c_products([dhat], outs) if c_loops else outs
+        outs = _generated([dhat], outs, c_loops)
         return ca.Function("controller_gains", [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))
 
     def _law_from_gains(self, gains: dict, c_loops: bool):
@@ -306,7 +306,7 @@ class Controller:
             names = self.gain_names(self.gain_layout)
             syms = [ca.MX.sym(n, *shape) for n, (*_, shape) in zip(names, self.gain_layout)]
             ins, outs = self._law_from_gains(self._gains_from_parts(syms), c_loops)
-            outs = with_c_products(ins + syms, outs) if c_loops else outs
+            outs = _generated(ins + syms, outs, c_loops)
             cache[c_loops] = ca.Function(
                 "control_law_gains", ins + syms, outs, _LAW_IN + names, _LAW_OUT
             )
@@ -327,7 +327,7 @@ class Controller:
             raise ValueError(f"dhat = {dh} is outside [delay.lower, delay.upper] = [{lo}, {hi}]")
         values = [ca.DM(v) for v in self.gain_function.call([ca.DM([dh, dh])])]
         ins, outs = self._law_from_gains(self._gains_from_parts(values), c_loops)
-        outs = with_c_products(ins, outs) if c_loops else outs
+        outs = _generated(ins, outs, c_loops)
         fn = ca.Function("control_law_fixed", ins, outs, _LAW_IN, _LAW_OUT)
         cache[dh, c_loops] = fn
         return fn
@@ -397,6 +397,12 @@ class Controller:
     @property
     def theta(self) -> np.ndarray:
         return theta_grid(self.design.grid.N)
+
+
+def _generated(ins: list, outs: list, c_loops: bool) -> list:
+    """outs, with the products as C loops (`cproducts.with_c_products`) in a code-generation
+    variant (c_loops)."""
+    return with_c_products(ins, outs) if c_loops else outs
 
 
 def _check_finite(values: dict) -> None:

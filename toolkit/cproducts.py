@@ -10,21 +10,13 @@ with the alignment of its one loop (docs/codegen.md).  No evaluation in Python.
 
 from __future__ import annotations
 
-import hashlib
 from functools import cache
 
 import casadi as ca
 
+from .cbody import JIT_OPTS, int_array, tag
+
 __all__ = ["product_c", "with_c_products"]
-
-#: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
-_OPTS = {"jit": False, "buffered": False}
-
-
-def _int_array(name: str, values) -> str:
-    vals = ", ".join(str(int(v)) for v in values)
-    return f"  static const casadi_int {name}[{len(values)}] = {{{vals}}};\n"
-
 
 def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
     """fx_mm_RxI_<pattern>(x[R x I], y[sp], z[R x C]) -> out[R x C]: out = z + x y for a dense x
@@ -38,36 +30,25 @@ def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
         raise ValueError(f"y has {sp.size1()} rows, x has {I} columns")
     C = sp.size2()
     colind, row = [int(v) for v in sp.colind()], [int(v) for v in sp.row()]
-    tag = hashlib.sha256(repr((R, I, C, colind, row)).encode()).hexdigest()[:10]
-    return _product_c(R, I, C, tuple(colind), tuple(row), tag)
+    return _product_c(R, I, C, tuple(colind), tuple(row), tag(R, I, C, colind, row))
 
 
-def _column_block(R: int, width: int, first: str) -> str:
-    """C for rows first .. first + width - 1 of column j of out = z + x y: width running sums in
-    s[], each z_ij then the terms of column j of y in the order of its nonzeros."""
+def _column_block(R: int, width: int, first: str, pair: bool = False) -> str:
+    """C for rows first .. first + width - 1 of column j of out = z + x y (and of column j + 1,
+    of the same pattern, when pair): width running sums per column (s[], t[]), each z_ij then
+    the terms of its column of y in the order of its nonzeros; with pair each loaded entry of x
+    serves both columns."""
+    cols = [("s", "j", "kk", "yk")] + ([("t", "(j + 1)", "k2", "y2")] if pair else [])
+    each = lambda line: "".join(line.format(acc=a, col=c, k=k, y=y) for a, c, k, y in cols)
+    head = "kk = colind[j], k2 = colind[j + 1]" if pair else "kk = colind[j]"
     return (
-        f"      for (l = 0; l < {width}; ++l) s[l] = z ? z[{first} + l + j * {R}] : 0;\n"
-        "      for (kk = colind[j]; kk < colind[j + 1]; ++kk) {\n"
-        f"        xc = x + row[kk] * {R} + {first};\n        yk = y[kk];\n"
-        f"        for (l = 0; l < {width}; ++l) s[l] += xc[l] * yk;\n"
-        "      }\n"
-        f"      for (l = 0; l < {width}; ++l) out[{first} + l + j * {R}] = s[l];\n"
-    )
-
-
-def _pair_block(R: int, width: int, first: str) -> str:
-    """`_column_block` for the columns j and j + 1 of one pattern: each loaded entry of x serves
-    both (s[] and t[] the two columns' running sums, each in its own order)."""
-    return (
-        f"      for (l = 0; l < {width}; ++l) s[l] = z ? z[{first} + l + j * {R}] : 0;\n"
-        f"      for (l = 0; l < {width}; ++l) t[l] = z ? z[{first} + l + (j + 1) * {R}] : 0;\n"
-        "      for (kk = colind[j], k2 = colind[j + 1]; kk < colind[j + 1]; ++kk, ++k2) {\n"
-        f"        xc = x + row[kk] * {R} + {first};\n        yk = y[kk];\n        y2 = y[k2];\n"
-        f"        for (l = 0; l < {width}; ++l) s[l] += xc[l] * yk;\n"
-        f"        for (l = 0; l < {width}; ++l) t[l] += xc[l] * y2;\n"
-        "      }\n"
-        f"      for (l = 0; l < {width}; ++l) out[{first} + l + j * {R}] = s[l];\n"
-        f"      for (l = 0; l < {width}; ++l) out[{first} + l + (j + 1) * {R}] = t[l];\n"
+        each(f"      for (l = 0; l < {width}; ++l) {{acc}}[l] = z ? z[{first} + l + {{col}} * {R}] : 0;\n")
+        + f"      for ({head}; kk < colind[j + 1]; {'++kk, ++k2' if pair else '++kk'}) {{\n"
+        f"        xc = x + row[kk] * {R} + {first};\n"
+        + each("        {y} = y[{k}];\n")
+        + each(f"        for (l = 0; l < {width}; ++l) {{acc}}[l] += xc[l] * {{y}};\n")
+        + "      }\n"
+        + each(f"      for (l = 0; l < {width}; ++l) out[{first} + l + {{col}} * {R}] = {{acc}}[l];\n")
     )
 
 
@@ -100,39 +81,39 @@ def _groups(colind: tuple, row: tuple) -> tuple[list[int], list[int]]:
 
 
 @cache
-def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, tag: str) -> ca.Function:
+def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, name_tag: str) -> ca.Function:
     # a single column: sixteen rows per block (sixteen independent sums, eight SSE2 registers),
     # then eight, then the rest (blocks of eight alone ran the step 277-281 us against 268-272);
     # a pair of columns with one pattern (the predicted terms of the update law interleave
     # theirs): eight rows per block, sixteen sums, half the loads of x
     pairs, singles = _groups(colind, row)
     loop = lambda name, cols, body: (
-        (_int_array(name, cols) + f"  for (g = 0; g < {len(cols)}; ++g) {{\n    j = {name}[g];\n" + body + "  }\n")
+        (int_array(name, cols) + f"  for (g = 0; g < {len(cols)}; ++g) {{\n    j = {name}[g];\n" + body + "  }\n")
         if cols
         else ""
     )
     body = (
         "  casadi_int b, g, j, kk, k2, l;\n"
-        + _int_array("colind", colind)
-        + _int_array("row", row or (0,))
+        + int_array("colind", colind)
+        + int_array("row", row or (0,))
         + "  const casadi_real *xc;\n  casadi_real yk, y2, s[16], t[8];\n"
         "  if (!out) return 0;\n"
         "  if (!x || !y) {\n"
         f"    for (l = 0; l < {R * C}; ++l) out[l] = z ? z[l] : 0;\n"
         "    return 0;\n  }\n"
-        + loop("pairs", pairs, _blocks(R, (8,), _pair_block))
+        + loop("pairs", pairs, _blocks(R, (8,), lambda *a: _column_block(*a, pair=True)))
         + loop("singles", singles, _blocks(R, (16, 8), _column_block))
         + "  (void)b;\n  (void)k2;\n  (void)y2;\n  (void)t;\n  return 0;\n"
     )
     sp = ca.Sparsity(I, C, list(colind), list(row))
     return ca.Function.jit(
-        f"fx_mm_{R}x{I}_{tag}",
+        f"fx_mm_{R}x{I}_{name_tag}",
         body,
         ["x", "y", "z"],
         ["out"],
         [ca.Sparsity.dense(R, I), sp, ca.Sparsity.dense(R, C)],
         [ca.Sparsity.dense(R, C)],
-        _OPTS,
+        JIT_OPTS,
     )
 
 

@@ -10,17 +10,14 @@ for 50, in `update_tail_c`); nothing is allocated.
 
 from __future__ import annotations
 
-import hashlib
 from functools import cache
 
 import casadi as ca
 import numpy as np
 
+from .cbody import JIT_OPTS, real_array, tag
+
 __all__ = ["convolution_rows_c", "update_tail_c"]
-
-#: Function.jit options: no compilation in Python, arrays passed by pointer (no copies).
-_OPTS = {"jit": False, "buffered": False}
-
 
 @cache
 def convolution_rows_c(R: int, K: int) -> ca.Function:
@@ -76,12 +73,7 @@ def convolution_rows_c(R: int, K: int) -> ca.Function:
         + "  return 0;\n"
     )
     sp = [ca.Sparsity.dense(R, K), ca.Sparsity.dense(R, K), ca.Sparsity.dense(R, K + 1)]
-    return ca.Function.jit(f"fx_conv_{R}x{K}", body, ["ab", "b", "v"], ["out"], sp, [ca.Sparsity.dense(R, K + 1)], _OPTS)
-
-
-def _real_array(name: str, values) -> str:
-    vals = ", ".join(repr(float(v)) for v in values)
-    return f"  static const casadi_real {name}[{len(values)}] = {{{vals}}};\n"
+    return ca.Function.jit(f"fx_conv_{R}x{K}", body, ["ab", "b", "v"], ["out"], sp, [ca.Sparsity.dense(R, K + 1)], JIT_OPTS)
 
 
 @cache
@@ -143,10 +135,10 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
         f"  casadi_real buf[6][{R}], dr[{R}], di[{R}], yr, yi, hr, hi, dh;\n"
         "  casadi_real *qr[3], *qi[3], *tr, *ti;\n"
         "  const casadi_real *t0r, *t0i;\n"
-        + _real_array("mu", mu)
-        + _real_array("ml", lower)
-        + _real_array("md", diag)
-        + _real_array("mp", upper)
+        + real_array("mu", mu)
+        + real_array("ml", lower)
+        + real_array("md", diag)
+        + real_array("mp", upper)
         + "  if (!dots) return 0;\n"
         "  if (!v_re || !v_im || !c_re || !c_im || !p_re || !p_im || !w_re || !w_im || !F || !igr"
         + (" || !igi" if complex_ig else "")
@@ -169,5 +161,4 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
     )
     names = ["v_re", "v_im", "c_re", "c_im", "p_re", "p_im", "w_re", "w_im", "F", "igr"] + (["igi"] if complex_ig else []) + ["dhat"]
     sp = [ca.Sparsity.dense(R, K + 1)] * 9 + [ca.Sparsity.dense(1, K + 1)] * (2 if complex_ig else 1) + [ca.Sparsity.dense(1, 1)]
-    tag = hashlib.sha256(repr((mu, mass)).encode()).hexdigest()[:10]
-    return ca.Function.jit(f"fx_tail_{R}x{K}_{tag}", body, names, ["dots"], sp, [ca.Sparsity.dense(R, 1)], _OPTS)
+    return ca.Function.jit(f"fx_tail_{R}x{K}_{tag(mu, mass)}", body, names, ["dots"], sp, [ca.Sparsity.dense(R, 1)], JIT_OPTS)

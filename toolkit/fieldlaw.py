@@ -384,6 +384,10 @@ class FieldLaw:
         per_mode = _row_sums(h.re * ca.mtimes(p1.re, Mm))
         if h.im is not None and p1.im is not None:
             per_mode += _row_sums(h.im * ca.mtimes(p1.im, Mm))
+        return self._tau_of_modes(per_mode)
+
+    def _tau_of_modes(self, per_mode):
+        """-4 pi sum_n multiplicity_n per_mode_n (equ-tau over all N modes)."""
         return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
 
     def tau_c(self, arrays: dict, dhat, theta_rows: Cx, predicted: tuple[Cx, Cx]):
@@ -399,8 +403,7 @@ class FieldLaw:
         Mm = mass_matrix(self.K)
         tail = update_tail_c(self.Nm, self.K, tuple(self.mu), tuple(Mm.ravel()), ig.im is not None)
         args = [x for p in parts for x in (p.re, p.im)] + [arrays["F"], ig.re]
-        per_mode = tail(*args, *([ig.im] if ig.im is not None else []), dhat)
-        return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
+        return self._tau_of_modes(tail(*args, *([ig.im] if ig.im is not None else []), dhat))
 
     def network_rate(self, u: Cx) -> Cx:
         """d_t phi on the interior rings from the network's central differences (equ-disu)."""
