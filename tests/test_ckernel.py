@@ -288,3 +288,34 @@ def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
             dh = rng.uniform(d.delay.lower, d.delay.upper)
             a, b = float(plain(*vals, dh)), float(fused(*vals, dh))
             assert a == b and a != 0.0
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    "design,kernels,M",
+    [("paper", "network", None), ("paper", "continuum", 13), ("complex-spiral", "continuum", 9), ("lam14-delay1", "network", 9)],
+)
+def test_kernel_arrays_loop_is_the_plain_graph(design, kernels, M, tmp_path):
+    """FieldLaw.kernel_arrays with its C loop (ckarrays.kernel_arrays_c) compiled = the plain
+    graph bit for bit: E (same sparsity), F, A, B and G1 at Dh across [D_lo, D_hi], with and
+    without the continuum's tails; complex kernels (u of the complex design) keep the graph."""
+    d = load_design(ROOT / "designs" / f"{design}.toml")
+    if M is not None:
+        d = d.replace(grid=dataclasses.replace(d.grid, M=M, N=8, actuator_nodes=9))
+    ctrl = Controller(d, kernels)
+    keys = ("E", "F", "A", "B", "G1")
+    real = lambda arrays: [arrays[k] if isinstance(arrays[k], ca.MX) else arrays[k].re for k in keys]
+    for name, law in ctrl.laws.items():
+        dhat = ca.MX.sym("dhat")
+        fused = ca.Function(f"karr_{name}", [dhat], real(law.kernel_arrays(dhat, c_loops=True)))
+        loops = "fx_karr" in str([fused.instruction_MX(k) for k in range(fused.n_instructions())])
+        assert loops == (law.arrays_layout is not None) == (not law.complex_kernels)
+        if not loops:
+            continue
+        plain = ca.Function("plain", [dhat], real(law.kernel_arrays(dhat)))
+        lib = _compiled(fused, tmp_path)
+        assert [lib.sparsity_out(i) for i in range(5)] == [plain.sparsity_out(i) for i in range(5)]
+        for dh in np.linspace(d.delay.lower, d.delay.upper, 5):
+            for key, a, b in zip(keys, plain(dh), lib(dh)):
+                assert np.array_equal(np.asarray(a), np.asarray(b)), (name, key, dh)
+                assert np.any(np.asarray(a) != 0), key

@@ -520,9 +520,20 @@ def test_failed_build_is_one_line_and_leaves_no_outputs(tiny, tmp_path):
     assert "\n" not in str(err.value) and (out / "build.log").exists()
     assert (
         not list(out.glob("*.so"))
-        and not list(out.glob(".*.tmp"))
+        and not list(out.glob(".*"))  # nor the private build directory
         and not (out / codegen.BUILD_STAMP).exists()
     )
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("ar") is None, reason="ar not installed")
+def test_static_library_holds_the_object_the_makefile_replaces(builds):
+    """One member, named as the Makefile's `ar rcs` names it: `make` after a build replaces it
+    (a member of another name would stay beside the new one and be linked first)."""
+    result = builds["complex", "network"][1]
+    members = _run(["ar", "t", str(result.static_library)]).stdout.split()
+    assert members == ["controller_step.o"]
+    assert not list(result.out_dir.glob(".*"))
 
 
 def test_cli_missing_design(tmp_path):

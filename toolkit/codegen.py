@@ -587,30 +587,32 @@ def build(out_dir, cc: str | None = None, opt: str = DEFAULT_OPT, force: bool = 
         (out_dir / BUILD_STAMP).unlink()
     flags = [*STRICT_FLAGS, *optimisation_flags(opt)]  # opt may be several flags: "-O3 -funroll-loops"
     log: list[str] = []
-    tmp = {p: out_dir / f".{path.name}.tmp" for p, path in outs.items()}
-    obj, so, lib, bench = (tmp[p] for p in _BUILD_OUTPUTS)
+    # the outputs are built under their final names in a private directory and moved into place
+    # (the static library's member is <fname>.o, as the Makefile's `ar rcs` names it: a member of
+    # another name would stay in the archive beside a rebuilt one, and link first)
+    work = Path(tempfile.mkdtemp(prefix=".build.", dir=out_dir))
+    tmp = {p: work / path.name for p, path in outs.items()}
+    obj, so, lib, bench = (str(tmp[p].relative_to(out_dir)) for p in _BUILD_OUTPUTS)
     t0 = time.perf_counter()
     try:
-        compile_s = _run([*cmd, *flags, "-fPIC", "-c", f"{fname}_unit.c", "-o", obj.name], out_dir, log)
-        _run([*cmd, "-shared", "-o", so.name, obj.name, "-lm"], out_dir, log)
+        compile_s = _run([*cmd, *flags, "-fPIC", "-c", f"{fname}_unit.c", "-o", obj], out_dir, log)
+        _run([*cmd, "-shared", "-o", so, obj, "-lm"], out_dir, log)
         ar = shlex.split(os.environ.get("AR") or "ar")
         static = shutil.which(ar[0]) is not None
         if static:
-            with contextlib.suppress(FileNotFoundError):
-                lib.unlink()
-            _run([*ar, "rcs", lib.name, obj.name], out_dir, log)
-        _run([*cmd, *flags, "main.c", obj.name, "-o", bench.name, "-lm"], out_dir, log)
-    except BaseException:
-        for path in tmp.values():  # a failed build leaves no half-built outputs
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()
-        raise
-    total = time.perf_counter() - t0
-    produced = {}
-    for p, path in outs.items():
-        if tmp[p].exists():
-            os.replace(tmp[p], path)
-            produced[path.name] = _sha(path)
+            _run([*ar, "rcs", lib, obj], out_dir, log)
+        _run([*cmd, *flags, "main.c", obj, "-o", bench, "-lm"], out_dir, log)
+        total = time.perf_counter() - t0
+        produced = {}
+        for p, path in outs.items():
+            if tmp[p].exists():
+                os.replace(tmp[p], path)
+                produced[path.name] = _sha(path)
+            else:  # no archiver: no static library, not an old one
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+    finally:  # a failed build leaves no half-built outputs
+        shutil.rmtree(work, ignore_errors=True)
     record = dict(
         settings,
         cc_version=_compiler_version(cmd),

@@ -138,7 +138,7 @@ class Controller:
         """The control law at dhat through its gains (the one implementation of the law), and with
         update the transformation h, P1 and tau of the update law."""
         law = self.laws[name]
-        arrays = law.kernel_arrays(dhat)
+        arrays = law.kernel_arrays(dhat, c_loops)
         Phi, Phi_all, U = self._law_modes(name, u, th, law.gains(arrays, dhat), c_loops)
         out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
@@ -233,19 +233,23 @@ class Controller:
             _LAW_OUT,
         )
 
-    @cached_property
-    def _symbolic_gains(self) -> tuple[ca.MX, dict]:
-        """(dhat[2], {field: FieldLaw.gains at dhat[i]}): the graph of the gains, built once for
-        `gain_layout` and `gain_function`."""
-        dhat = ca.MX.sym("dhat", 2)
-        return dhat, {name: law.gains(law.kernel_arrays(dhat[i]), dhat[i]) for i, (name, law) in enumerate(self.laws.items())}
+    def _symbolic_gains(self, c_loops: bool = False) -> tuple[ca.MX, dict]:
+        """(dhat[2], {field: FieldLaw.gains at dhat[i]}): the graph of the gains, built once per
+        c_loops (the kernel arrays as C loops, `FieldLaw.kernel_arrays`) for `gain_layout` and
+        `gain_function`."""
+        cache = self.__dict__.setdefault("_gain_graphs", {})
+        if c_loops not in cache:
+            dhat = ca.MX.sym("dhat", 2)
+            laws = enumerate(self.laws.items())
+            cache[c_loops] = dhat, {name: law.gains(law.kernel_arrays(dhat[i], c_loops), dhat[i]) for i, (name, law) in laws}
+        return cache[c_loops]
 
     @cached_property
     def gain_layout(self) -> tuple[tuple[str, str, str, tuple[int, int]], ...]:
         """The gains of the control law as the generated code passes them: (field, array, part,
         shape) for every part of `FieldLaw.gains` that is not zero for every Dh (Im is absent
         for real kernels), fields u then z, arrays G1w, cg, W, parts re then im."""
-        _, gains = self._symbolic_gains
+        _, gains = self._symbolic_gains()
         return tuple(
             (name, key, part, x.shape)
             for name, arrays in gains.items()
@@ -281,7 +285,7 @@ class Controller:
         return self._gains(c_loops=True)
 
     def _gains(self, c_loops: bool) -> ca.Function:
-        dhat, gains = self._symbolic_gains
+        dhat, gains = self._symbolic_gains(c_loops)
         outs = [getattr(gains[name][key], part) for name, key, part, _ in self.gain_layout]
         outs = _generated([dhat], outs, c_loops)
         return ca.Function("controller_gains", [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))

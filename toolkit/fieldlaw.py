@@ -10,6 +10,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .ckarrays import ArraysLayout, kernel_arrays_c
 from .ckernel import CReductions, Reductions
 from .cupdate import update_tail_c
 from .cx import Cx
@@ -34,6 +35,7 @@ from .operators import (
     sparse_const,
     tile,
 )
+from .series import psi_function
 
 __all__ = ["FieldLaw", "KERNEL_FAMILIES", "history_weights"]
 
@@ -180,16 +182,19 @@ class FieldLaw:
         return np.flatnonzero((gap < 0.5).ravel(order="F"))
 
     # ------------------------------------------------------------------ CasADi graph
-    def kernel_arrays(self, dhat) -> dict:
+    def kernel_arrays(self, dhat, c_loops: bool = False) -> dict:
         """Everything that depends on Dh, as Cx of MX: E (I x K+1), F (N x K+1), A, B (N x K), G1 (m).
 
         exp(Dh sigma_l s_k) and exp(-Dh mu s_k) are powers of their first column (one exponential
         per mode, relative error below K eps); entries below tol for every Dh >= D_lo are dropped
         (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
+        c_loops: for real kernels, the same arrays from one C loop (`ckarrays.kernel_arrays_c`,
+        code generation only, bit for bit these).
         """
+        if c_loops and self.arrays_layout is not None:
+            return self._kernel_arrays_c(dhat)
         ser, K = self.series, self.K
         d = 1.0 / K
-        I = len(ser.sigma)
         mu_u, index = self.angular_classes
         U = len(mu_u)
         sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
@@ -199,14 +204,13 @@ class FieldLaw:
         E = flush_tiny(E_full.map(lambda x: x * mask))  # terms below tol at every Dh >= D_lo dropped
         e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
         Fu = flush_tiny(powers(Cx(e_mu), K)).re  # U x (K+1)
-        Z = (Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))) * (dhat * d)  # U x I
+        rate, coef = self._rate_and_coef()
+        Z = rate * (dhat * d)  # U x I
         eZ = flush_tiny(outer(Cx(e_mu), e_sig.T()))  # e^Z, separable
         p0, p1 = psi_matrix(Z, eZ, self.small_pairs)
-        rowcoef = const(ser.input_gain * ser.gain * d).T()  # c_l Delta
-        ones = Cx(ca.DM.ones(U, 1))
         EK = E[:, :K]
-        Au = ((p0 * (ones @ rowcoef)) @ EK) * Cx(Fu[:, :K])
-        Bu = ((p1 * (ones @ rowcoef)) @ EK) * Cx(Fu[:, :K])
+        Au = ((p0 * coef) @ EK) * Cx(Fu[:, :K])
+        Bu = ((p1 * coef) @ EK) * Cx(Fu[:, :K])
         t1, t2 = self.singular_tails
         if np.any(t1 != 0):
             first = [int(np.flatnonzero(index == u)[0]) for u in range(U)]
@@ -217,6 +221,63 @@ class FieldLaw:
         A, B, F = Au[rows, :], Bu[rows, :], Fu[rows, :]
         G1 = const(self.projector.T) @ (const(ser.gain) * E[:, K])  # m: gamma_0(1, tau_q) h
         return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
+
+    def _rate_and_coef(self) -> tuple[Cx, Cx]:
+        """(sigma_l - mu_u, U x I, and c_l Delta tiled to U x I) as the constants of `kernel_arrays`."""
+        ser = self.series
+        mu_u, _ = self.angular_classes
+        U, I = len(mu_u), len(ser.sigma)
+        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
+        rate = Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))
+        return rate, Cx(ca.DM.ones(U, 1)) @ const(ser.input_gain * ser.gain * (1.0 / self.K)).T()
+
+    @cached_property
+    def arrays_layout(self) -> ArraysLayout | None:
+        """The constants of `ckarrays.kernel_arrays_c`, or None where it does not apply (complex
+        kernels, complex coefficients or tails: the graph computes those arrays)."""
+        if self.complex_kernels:
+            return None
+        rate, coef = self._rate_and_coef()
+        t1, t2 = self.singular_tails
+        coef_rows = np.asarray(coef.re)
+        if coef.im is not None or rate.im is not None or np.any(np.imag(t1) != 0) or np.any(np.imag(t2) != 0):
+            return None
+        if not np.array_equal(coef_rows, np.repeat(coef_rows[:1], coef_rows.shape[0], axis=0)):
+            return None
+        mu_u, index = self.angular_classes
+        first = [int(np.flatnonzero(index == u)[0]) for u in range(len(mu_u))]
+        sp = ca.sparsify(ca.DM(self.mode_mask)).sparsity()
+        flat = lambda a: tuple(float(v) for v in np.asarray(a, dtype=float).ravel(order="F"))
+        return ArraysLayout(
+            K=self.K,
+            index=tuple(int(i) for i in index),
+            rate=flat(rate.re),
+            small=tuple(int(f) for f in self.small_pairs),
+            coef=flat(coef_rows[0]),
+            colind=tuple(int(v) for v in sp.colind()),
+            row=tuple(int(v) for v in sp.row()),
+            gain=flat(np.real(self.series.gain)),
+            projector_t=flat(self.projector.T),
+            tails=(flat(np.real(t1[first])), flat(np.real(t2[first]))) if np.any(t1 != 0) else None,
+        )
+
+    def _kernel_arrays_c(self, dhat) -> dict:
+        """`kernel_arrays` for real kernels: the exponentials and the small pairs' psi values as in
+        the graph, the rest in `ckarrays.kernel_arrays_c`."""
+        lay, ser, d = self.arrays_layout, self.series, 1.0 / self.K
+        mu_u, _ = self.angular_classes
+        e_sig = ca.exp(ca.DM(np.real(ser.sigma)) * (dhat * d))
+        e_mu = ca.exp(-dhat * d * ca.DM(mu_u))
+        args = [dhat, e_sig, e_mu]
+        if lay.small:
+            U = len(mu_u)
+            small = np.asarray(lay.small)
+            z = ca.DM(np.asarray(lay.rate)[small]) * (dhat * d)
+            ez = flush_tiny(Cx(e_mu[(small % U).tolist()] * e_sig[(small // U).tolist()])).re
+            g0, _, g1, _ = psi_function(False).map(len(small))(z.T, ez.T)
+            args += [g0.T, g1.T]
+        E, F, A, B, G1 = kernel_arrays_c(lay)(*args)
+        return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1)}
 
     def kernel_arrays_numpy(self, dhat: float) -> dict:
         """The same arrays as `kernel_arrays`, in plain numpy (an independent second path)."""
