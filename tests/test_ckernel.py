@@ -229,14 +229,15 @@ def test_convolution_loop_matches_casadi(R, K, tmp_path):
 
 def _product_graph(R: int, rng) -> tuple[list, list]:
     """Products like the update law's: data x (R x 7) through a constant sparse factor, a symbolic
-    sparse one and a dense constant, a product onto data; and two that stay CasADi's: one row,
-    and a result with a column that has no nonzeros."""
+    sparse one and a dense constant, a product onto data, one added to z (CasADi's mac: the loop
+    that reads z; the others start from zero); and two that stay CasADi's: one row, and a result
+    with a column that has no nonzeros."""
     x, y, z = ca.MX.sym("x", R, 7), ca.MX.sym("y", ca.Sparsity.lower(7)), ca.MX.sym("z", R, 3)
     S = ca.sparsify(ca.DM(rng.standard_normal((7, 7)) * (rng.random((7, 7)) < 0.4) + np.eye(7)))
     D = ca.DM(rng.standard_normal((7, 3)))
     gap = ca.horzcat(y[:, :2], ca.MX(7, 1))  # its second product has a structurally zero column
     chain = ca.mtimes(ca.mtimes(ca.mtimes(x, S), y), D) + ca.mtimes(ca.sin(x), D) * z
-    return [x, y, z], [chain, ca.mtimes(x[0, :], D), ca.mtimes(x, gap)]
+    return [x, y, z], [chain, ca.mtimes(x[0, :], D), ca.mtimes(x, gap), ca.mac(ca.cos(x), D, z)]
 
 
 @needs_cc
@@ -251,10 +252,12 @@ def test_c_products_are_casadis_products(R, tmp_path):
     plain = ca.Function("chain", ins, outs)
     fn = ca.Function("chain", ins, with_c_products(ins, outs))
     loops = sum(fn.instruction_id(k) == ca.OP_CALL for k in range(fn.n_instructions()))
-    assert loops == (4 if R >= 2 else 0)
+    assert loops == (5 if R >= 2 else 0)
     lib = _compiled(fn, tmp_path)
-    body = (tmp_path / "chain.c").read_text().split("static int casadi_f0(")[1]
-    assert body.count("casadi_mtimes") == (2 if R >= 2 else 6)  # only the two left to CasADi
+    text = (tmp_path / "chain.c").read_text()
+    body = text.split("static int casadi_f0(")[1]
+    assert body.count("casadi_mtimes") == (2 if R >= 2 else 7)  # only the two left to CasADi
+    assert (text.count("/* fx_mm0_") == 3 and text.count("/* fx_mm_") == 1) if R >= 2 else "fx_mm" not in text
     for _ in range(10):
         vals = [rng.standard_normal((R, 7)), np.tril(rng.standard_normal((7, 7))), rng.standard_normal((R, 3))]
         for p, q in zip(lib(*vals), plain(*vals)):
@@ -296,25 +299,32 @@ def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
     [("paper", "network", None), ("paper", "continuum", 13), ("complex-spiral", "continuum", 9), ("lam14-delay1", "network", 9)],
 )
 def test_kernel_arrays_loop_is_the_plain_graph(design, kernels, M, tmp_path):
-    """FieldLaw.kernel_arrays with its C loop (ckarrays.kernel_arrays_c) compiled = the plain
-    graph bit for bit: E (same sparsity), F, A, B and G1 at Dh across [D_lo, D_hi], with and
-    without the continuum's tails; complex kernels (u of the complex design) keep the graph."""
+    """FieldLaw.kernel_arrays and gains with their C loops (ckarrays) compiled = the plain graph
+    bit for bit: E (same sparsity), F, A, B, G1 and the gains W, cg, G1w at Dh across
+    [D_lo, D_hi], with and without the continuum's tails; complex kernels (u of the complex
+    design) keep the graph."""
     d = load_design(ROOT / "designs" / f"{design}.toml")
     if M is not None:
         d = d.replace(grid=dataclasses.replace(d.grid, M=M, N=8, actuator_nodes=9))
     ctrl = Controller(d, kernels)
-    keys = ("E", "F", "A", "B", "G1")
-    real = lambda arrays: [arrays[k] if isinstance(arrays[k], ca.MX) else arrays[k].re for k in keys]
+    keys = ("E", "F", "A", "B", "G1", "W", "cg", "G1w")
+
+    def parts(law, dhat, c_loops):
+        arrays = law.kernel_arrays(dhat, c_loops)
+        both = {**arrays, **law.gains(arrays, dhat)}
+        return [both[k] if isinstance(both[k], ca.MX) else both[k].re for k in keys]
+
     for name, law in ctrl.laws.items():
         dhat = ca.MX.sym("dhat")
-        fused = ca.Function(f"karr_{name}", [dhat], real(law.kernel_arrays(dhat, c_loops=True)))
-        loops = "fx_karr" in str([fused.instruction_MX(k) for k in range(fused.n_instructions())])
+        fused = ca.Function(f"karr_{name}", [dhat], parts(law, dhat, True))
+        calls = str([fused.instruction_MX(k) for k in range(fused.n_instructions())])
+        loops = "fx_kl_" in calls and "fx_kk_" in calls
         assert loops == (law.arrays_layout is not None) == (not law.complex_kernels)
         if not loops:
             continue
-        plain = ca.Function("plain", [dhat], real(law.kernel_arrays(dhat)))
+        plain = ca.Function("plain", [dhat], parts(law, dhat, False))
         lib = _compiled(fused, tmp_path)
-        assert [lib.sparsity_out(i) for i in range(5)] == [plain.sparsity_out(i) for i in range(5)]
+        assert [lib.sparsity_out(i) for i in range(len(keys))] == [plain.sparsity_out(i) for i in range(len(keys))]
         for dh in np.linspace(d.delay.lower, d.delay.upper, 5):
             for key, a, b in zip(keys, plain(dh), lib(dh)):
                 assert np.array_equal(np.asarray(a), np.asarray(b)), (name, key, dh)

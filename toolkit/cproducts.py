@@ -18,11 +18,12 @@ from .cbody import JIT_OPTS, int_array, tag
 
 __all__ = ["product_c", "with_c_products"]
 
-def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
+def product_c(R: int, I: int, sp: ca.Sparsity, with_z: bool = True) -> ca.Function:
     """fx_mm_RxI_<pattern>(x[R x I], y[sp], z[R x C]) -> out[R x C]: out = z + x y for a dense x
     and y of sparsity sp (I x C), in the order of CasADi's own kernel (z, then for each column j
     of y and each of its nonzeros y_kj, k ascending, the column z_j += x_k y_kj): bit for bit
-    CasADi's product.  The row count and the pattern are compile-time constants, so gcc unrolls
+    CasADi's product.  Without z (with_z False: fx_mm0_..., out = 0 + x y) nothing is cleared
+    to pass a zero z (CasADi clears a work array for a zero argument).  The row count and the pattern are compile-time constants, so gcc unrolls
     and vectorises the column update: 0.17 ns per multiply-add in the controller step, against
     0.23-0.28 for CasADi's generic kernel, whose speed there moved with the alignment of its one
     loop (docs/codegen.md).  A null pointer (an all-zero input) reads as zeros."""
@@ -30,7 +31,7 @@ def product_c(R: int, I: int, sp: ca.Sparsity) -> ca.Function:
         raise ValueError(f"y has {sp.size1()} rows, x has {I} columns")
     C = sp.size2()
     colind, row = [int(v) for v in sp.colind()], [int(v) for v in sp.row()]
-    return _product_c(R, I, C, tuple(colind), tuple(row), tag(R, I, C, colind, row))
+    return _product_c(R, I, C, tuple(colind), tuple(row), tag(R, I, C, colind, row), with_z)
 
 
 def _column_block(R: int, width: int, first: str, pair: bool = False) -> str:
@@ -81,7 +82,7 @@ def _groups(colind: tuple, row: tuple) -> tuple[list[int], list[int]]:
 
 
 @cache
-def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, name_tag: str) -> ca.Function:
+def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, name_tag: str, with_z: bool) -> ca.Function:
     # a single column: sixteen rows per block (sixteen independent sums, eight SSE2 registers),
     # then eight, then the rest (blocks of eight alone ran the step 277-281 us against 268-272);
     # a pair of columns with one pattern (the predicted terms of the update law interleave
@@ -105,15 +106,13 @@ def _product_c(R: int, I: int, C: int, colind: tuple, row: tuple, name_tag: str)
         + loop("singles", singles, _blocks(R, (16, 8), _column_block))
         + "  (void)b;\n  (void)k2;\n  (void)y2;\n  (void)t;\n  return 0;\n"
     )
+    if not with_z:
+        body = "  const casadi_real *z = 0;\n" + body
     sp = ca.Sparsity(I, C, list(colind), list(row))
+    names, sps = ["x", "y", "z"], [ca.Sparsity.dense(R, I), sp, ca.Sparsity.dense(R, C)]
+    k = 3 if with_z else 2
     return ca.Function.jit(
-        f"fx_mm_{R}x{I}_{name_tag}",
-        body,
-        ["x", "y", "z"],
-        ["out"],
-        [ca.Sparsity.dense(R, I), sp, ca.Sparsity.dense(R, C)],
-        [ca.Sparsity.dense(R, C)],
-        JIT_OPTS,
+        f"fx_mm{'' if with_z else '0'}_{R}x{I}_{name_tag}", body, names[:k], ["out"], sps[:k], [ca.Sparsity.dense(R, C)], JIT_OPTS
     )
 
 
@@ -134,5 +133,8 @@ def with_c_products(ins: list, outs: list, min_rows: int = 2) -> list:
         if nodes:  # factors that are themselves replaced products (a chain of sparse factors)
             z, x, y = ca.graph_substitute([z, x, y], nodes, loops)
         nodes.append(node)
-        loops.append(product_c(x.shape[0], x.shape[1], y.sparsity())(x, y, ca.densify(z)))
+        if z.is_zero():  # CasADi's zero accumulator: no cleared array passed
+            loops.append(product_c(x.shape[0], x.shape[1], y.sparsity(), with_z=False)(x, y))
+        else:
+            loops.append(product_c(x.shape[0], x.shape[1], y.sparsity())(x, y, ca.densify(z)))
     return ca.graph_substitute(outs, nodes, loops) if nodes else outs

@@ -10,7 +10,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .ckarrays import ArraysLayout, kernel_arrays_c
+from .ckarrays import ArraysLayout, kernel_sweep_c, node_sweep_c
 from .ckernel import CReductions, Reductions
 from .cupdate import update_tail_c
 from .cx import Cx
@@ -188,8 +188,9 @@ class FieldLaw:
         exp(Dh sigma_l s_k) and exp(-Dh mu s_k) are powers of their first column (one exponential
         per mode, relative error below K eps); entries below tol for every Dh >= D_lo are dropped
         (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
-        c_loops: for real kernels, the same arrays from one C loop (`ckarrays.kernel_arrays_c`,
-        code generation only, bit for bit these).
+        c_loops: for real kernels, the same arrays from two C loops (`ckarrays`, code generation
+        only, bit for bit these), which also form the gains W and cg (key "gains", read by
+        `gains`).
         """
         if c_loops and self.arrays_layout is not None:
             return self._kernel_arrays_c(dhat)
@@ -233,7 +234,7 @@ class FieldLaw:
 
     @cached_property
     def arrays_layout(self) -> ArraysLayout | None:
-        """The constants of `ckarrays.kernel_arrays_c`, or None where it does not apply (complex
+        """The constants of the `ckarrays` loops, or None where it does not apply (complex
         kernels, complex coefficients or tails: the graph computes those arrays)."""
         if self.complex_kernels:
             return None
@@ -263,7 +264,7 @@ class FieldLaw:
 
     def _kernel_arrays_c(self, dhat) -> dict:
         """`kernel_arrays` for real kernels: the exponentials and the small pairs' psi values as in
-        the graph, the rest in `ckarrays.kernel_arrays_c`."""
+        the graph, the rest and the gains W, cg in the two loops of `ckarrays`."""
         lay, ser, d = self.arrays_layout, self.series, 1.0 / self.K
         mu_u, _ = self.angular_classes
         e_sig = ca.exp(ca.DM(np.real(ser.sigma)) * (dhat * d))
@@ -276,8 +277,9 @@ class FieldLaw:
             ez = flush_tiny(Cx(e_mu[(small % U).tolist()] * e_sig[(small // U).tolist()])).re
             g0, _, g1, _ = psi_function(False).map(len(small))(z.T, ez.T)
             args += [g0.T, g1.T]
-        E, F, A, B, G1 = kernel_arrays_c(lay)(*args)
-        return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1)}
+        E, Ac, Bc, G1 = kernel_sweep_c(lay)(*args)
+        F, A, B, W, cg = node_sweep_c(lay)(dhat, e_mu, Ac, Bc)
+        return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1), "gains": {"W": Cx(W), "cg": Cx(cg)}}
 
     def kernel_arrays_numpy(self, dhat: float) -> dict:
         """The same arrays as `kernel_arrays`, in plain numpy (an independent second path)."""
@@ -343,6 +345,10 @@ class FieldLaw:
         part of the law (`Controller.gain_function`)."""
         K = self.K
         A, B, G1 = arrays["A"], arrays["B"], arrays["G1"]
+        w = const(self.weights[1:-1])
+        g1w = flush_tiny((G1 * w).map(lambda x: ca.vertcat(0, x, 0)))
+        if "gains" in arrays:  # W and cg formed with the arrays (kernel_arrays with c_loops)
+            return {"G1w": g1w, **arrays["gains"]}
         F = Cx(arrays["F"])
         den = 1.0 - A[:, 0] * dhat  # Nm x 1
         scale = tile(dhat / den, 1, K)  # Nm x K
@@ -352,10 +358,8 @@ class FieldLaw:
         rest = lagged(B, list(range(K - 2, -1, -1))) + lagged(A, list(range(K - 1, 0, -1)))
         first = lagged(B, [K - 1])
         hist = _hcat(first, rest)
-        w = const(self.weights[1:-1])
-        g1w = (G1 * w).map(lambda x: ca.vertcat(0, x, 0))
-        out = {"G1w": g1w, "cg": F[:, K] / den, "W": (hist * scale).T()}
-        return {k: flush_tiny(v) for k, v in out.items()}
+        out = {"cg": F[:, K] / den, "W": (hist * scale).T()}
+        return {"G1w": g1w, **{k: flush_tiny(v) for k, v in out.items()}}
 
     def control_law_fixed(self, gains: dict, u: Cx, theta_hat: Cx, reductions=Reductions) -> Cx:
         """Phi_n (1 x Nm) from the gains of `gains` (Cx: constants for a known delay, or symbols
