@@ -18,7 +18,14 @@ from toolkit.controller import Controller
 from toolkit.cproducts import with_c_products
 from toolkit.cx import Cx
 from toolkit.design import load_design
-from toolkit.fourier import angular_dft, angular_dft_columns, angular_idft, fft_scalars, real_dft_factors
+from toolkit.fourier import (
+    angular_dft,
+    angular_dft_columns,
+    angular_dft_rows_c,
+    angular_idft,
+    fft_scalars,
+    real_dft_factors,
+)
 from toolkit.network import from_angular_modes, to_angular_modes
 
 try:
@@ -169,6 +176,32 @@ def test_column_transform_matches_the_factored_one(N, C):
         scale = np.max(np.abs(ref))
         assert np.max(np.abs(cols[0] + 1j * cols[1] - ref)) <= 1e-14 * scale
         assert np.max(np.abs(cols[0] + 1j * cols[1] - fact[0] - 1j * fact[1])) <= 1e-14 * scale
+
+
+@needs_cc
+@pytest.mark.parametrize("N,C", [(8, 1), (29, 7), (50, 49)])
+def test_row_loop_fft_is_the_mapped_fft(N, C, tmp_path):
+    """angular_dft_rows_c (the straight-line FFT as one C loop over the rows, cmap.rows_map_c,
+    then cmap.transpose_c) compiled = angular_dft_columns of the transposed matrix (the map) bit
+    for bit, complex and real fields; a null (all-zero) imaginary part reads as zeros."""
+    rng = np.random.default_rng(N * C)
+    a, b = ca.MX.sym("a", C, N), ca.MX.sym("b", C, N)
+    H = N // 2 + 1
+    for tag, X, used in (("c", Cx(a, b), np.arange(N)), ("r", Cx(a), np.arange(H))):
+        ins = [p for p in (X.re, X.im) if p is not None]
+        mapped = ca.Function("m", ins, angular_dft_columns(X.T(), used).parts())
+        lib = _compiled(ca.Function(f"rows_{tag}", ins, angular_dft_rows_c(X, used).parts()), tmp_path)
+        text = (tmp_path / f"rows_{tag}.c").read_text()
+        assert "fx_rows_dft" in text and "fx_trans_" in text
+        for scale in (1.0, 1e-3, 1e4):
+            vals = [rng.standard_normal((C, N)) * scale for _ in ins]
+            for p, q in zip(lib(*vals), mapped(*vals)):
+                assert np.array_equal(np.asarray(p), np.asarray(q)) and np.any(np.asarray(p) != 0)
+    zero = ca.Function("z", [a], angular_dft_rows_c(Cx(a, ca.MX(C, N)), np.arange(N)).parts())
+    mapped = ca.Function("m", [a, b], angular_dft_columns(Cx(a, b).T(), np.arange(N)).parts())
+    vals = rng.standard_normal((C, N))
+    for p, q in zip(_compiled(zero, tmp_path)(vals), mapped(vals, np.zeros((C, N)))):
+        assert np.array_equal(np.asarray(p), np.asarray(q))
 
 
 def test_straight_line_fft_does_less_work_than_the_factors():

@@ -145,7 +145,7 @@ class Controller:
             phi = law.phi(u)
             th = self._used_columns(law, th)
             rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
-            phi_ln = law.modal_phi(phi)
+            phi_ln = law.modal_phi(phi, c_loops)
             pred = law.predicted(arrays, phi_ln)
             if c_loops:  # h, P1 and tau in C loops only: nothing else reads h and P1
                 out.update(tau=law.tau_c(arrays, dhat, rows, pred), phi_ln=phi_ln)

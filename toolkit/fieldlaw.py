@@ -16,7 +16,7 @@ from .cupdate import update_tail_c
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
-from .fourier import angular_dft, angular_dft_columns, half_spectrum
+from .fourier import angular_dft, angular_dft_columns, angular_dft_rows_c, half_spectrum
 from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes
 from .operators import (
@@ -386,12 +386,17 @@ class FieldLaw:
         """Phi_n = cg_n DFT_n(g) + history_n (1 x Nm), from `fixed_reductions`."""
         return angular_dft(g, self.used_modes) * gains["cg"].T() + history
 
-    def modal_phi(self, phi: Cx) -> Cx:
+    def modal_phi(self, phi: Cx, c_loops: bool = False) -> Cx:
         """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product
-        has the data on the left and a sparse constant on the right (vectorisable C)."""
+        has the data on the left and a sparse constant on the right (vectorisable C).  c_loops:
+        the rings' FFTs as one C loop over the rings (`fourier.angular_dft_rows_c`; code
+        generation only, bit for bit the map)."""
         # Nm x (M - 2): each ring's straight-line FFT, mapped over the rings; dense, so that a real
         # field's zero Im of modes 0, N/2 does not send the products below to the general kernel
-        out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
+        if c_loops:
+            out = angular_dft_rows_c(phi, self.used_modes)
+        else:
+            out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
         for factor in self.projector_factors:
             out = out.map(lambda x, f=factor: ca.mtimes(x, f))
         return out

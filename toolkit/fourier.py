@@ -15,11 +15,20 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
+from .cmap import rows_map_c, transpose_c
 from .cx import Cx
 from .network import to_angular_modes
 from .operators import dense_as_sparse
 
-__all__ = ["dft_matrix", "half_spectrum", "real_dft_factors", "angular_dft", "angular_dft_columns", "angular_idft"]
+__all__ = [
+    "dft_matrix",
+    "half_spectrum",
+    "real_dft_factors",
+    "angular_dft",
+    "angular_dft_columns",
+    "angular_dft_rows_c",
+    "angular_idft",
+]
 
 
 def dft_matrix(N: int) -> np.ndarray:
@@ -178,6 +187,16 @@ def angular_dft_columns(X: Cx, used: np.ndarray) -> Cx:
     N, C = X.re.shape
     fn = _column_dft_function(N, tuple(int(n) for n in used), X.im is not None).map(C)
     return Cx(*fn(*[p for p in (X.re, X.im) if p is not None]))
+
+
+def angular_dft_rows_c(X: Cx, used: np.ndarray) -> Cx:
+    """`angular_dft_columns` of X^T for X (C x N, MX: the vectors as rows) -> Nm x C, as one C
+    loop over the rows that gcc vectorises (`cmap.rows_map_c`) and a transpose, for code
+    generation only: bit for bit the mapped straight-line FFT."""
+    C, N = X.re.shape
+    fn = _column_dft_function(N, tuple(int(n) for n in used), X.im is not None)
+    rows = rows_map_c(fn, C)(*[p for p in (X.re, X.im) if p is not None])  # C x Nm each
+    return Cx(*[transpose_c(C, len(used))(p) for p in rows])
 
 
 @cache

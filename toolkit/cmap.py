@@ -1,0 +1,102 @@
+"""A straight-line SX Function mapped over many vectors as one C loop that gcc vectorises across
+them, for the generated code, and the transpose that brings its results back to columns.
+
+CasADi's `Function.map` calls the function once per vector, and its straight-line body runs
+one scalar at a time.  `rows_map_c` writes the same body (the SX algorithm, one C statement per
+instruction) inside a loop over the vectors, with the vectors' entries interleaved in memory
+(vector r's entry k at r + k C, inputs and outputs alike): gcc's loop vectoriser then runs two
+of them per SSE2 instruction (the straight-line FFT of 49 rings of 50: 6.4 us against 17 us for
+the map, measured alone).  Outputs as columns (entry k at k + r m) would not vectorise: gcc
+takes their stores as one interleaved group of m, which it cannot form.  Each value is the same
+IEEE operation on the same operands as in the SX Function, so the loop equals the map bit for
+bit (tests/test_ckernel.py).  No evaluation in Python.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import casadi as ca
+
+from .cbody import JIT_OPTS, tag
+
+__all__ = ["rows_map_c", "transpose_c"]
+
+_BINARY = {ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}", ca.OP_DIV: "{0} / {1}"}
+_UNARY = {ca.OP_NEG: "-{0}", ca.OP_SQ: "{0} * {0}", ca.OP_TWICE: "{0} + {0}", ca.OP_ASSIGN: "{0}"}
+
+
+def _statements(fn: ca.Function, C: int) -> list[str]:
+    """One C statement per SX instruction of fn, for vector r: work slot i is the local a<i>,
+    entry k of input i is x<i>[r + k C], of output j y<j>[r + k C]."""
+    out = []
+    for k in range(fn.n_instructions()):
+        op, i, o = fn.instruction_id(k), fn.instruction_input(k), fn.instruction_output(k)
+        if op == ca.OP_INPUT:
+            out.append(f"a{o[0]} = x{i[0]}[r + {i[1] * C}];")
+        elif op == ca.OP_OUTPUT:
+            out.append(f"y{o[0]}[r + {o[1] * C}] = a{i[0]};")
+        elif op == ca.OP_CONST:
+            out.append(f"a{o[0]} = {float(fn.instruction_constant(k))!r};")
+        elif op in _BINARY:
+            out.append(f"a{o[0]} = " + _BINARY[op].format(f"a{i[0]}", f"a{i[1]}") + ";")
+        elif op in _UNARY:
+            out.append(f"a{o[0]} = " + _UNARY[op].format(f"a{i[0]}") + ";")
+        else:
+            raise ValueError(f"rows_map_c: {fn.name()} has an operation without a C form here (op {op})")
+    return out
+
+
+#: The loop over the vectors carries no dependence (distinct input and output arrays): said to
+#: gcc, which cannot prove it for pointers that are not parameters (and to clang).
+_INDEPENDENT = (
+    "#if defined(__clang__)\n#pragma clang loop vectorize(assume_safety)\n"
+    "#elif defined(__GNUC__)\n#pragma GCC ivdep\n#endif\n"
+)
+
+
+@cache
+def rows_map_c(fn: ca.Function, C: int) -> ca.Function:
+    """fx_rows_<fn>_<C>(x0[C x n0], ...) -> (y0[C x m0], ...): fn (an SX Function of column
+    vectors, + - * / and constants only) applied to the C rows of its inputs, each result a
+    row: `fn.map(C)` with the inputs and outputs transposed.  A null input reads as zeros;
+    every output must be used (a null output returns 1)."""
+    if not fn.is_a("SXFunction"):
+        raise ValueError(f"rows_map_c maps SX Functions, not {fn.class_name()}")
+    if any(fn.size2_in(i) != 1 or not fn.sparsity_in(i).is_dense() for i in range(fn.n_in())):
+        raise ValueError("rows_map_c: every input must be a dense column")
+    if any(fn.size2_out(j) != 1 or not fn.sparsity_out(j).is_dense() for j in range(fn.n_out())):
+        raise ValueError("rows_map_c: every output must be a dense column")
+    widest = max(fn.nnz_in(i) for i in range(fn.n_in()))
+    ins = [f"i{i}" for i in range(fn.n_in())]
+    outs = [f"o{j}" for j in range(fn.n_out())]
+    body = (
+        "  casadi_int r;\n"
+        + "".join(f"  casadi_real a{w};\n" for w in range(fn.sz_w()))
+        + f"  static const casadi_real zeros[{C * widest}] = {{0}};\n"
+        + "".join(f"  const casadi_real *restrict x{i} = {n} ? {n} : zeros;\n" for i, n in enumerate(ins))
+        + "".join(f"  casadi_real *restrict y{j} = {n};\n" for j, n in enumerate(outs))
+        + "  if (" + " || ".join(f"!{n}" for n in outs) + ") return 1;\n"
+        + _INDEPENDENT
+        + f"  for (r = 0; r < {C}; ++r) {{\n"
+        + "".join(f"    {s}\n" for s in _statements(fn, C))
+        + "  }\n  return 0;\n"
+    )
+    sp_in = [ca.Sparsity.dense(C, fn.nnz_in(i)) for i in range(fn.n_in())]
+    sp_out = [ca.Sparsity.dense(C, fn.nnz_out(j)) for j in range(fn.n_out())]
+    name = f"fx_rows_{fn.name()}_{C}_{tag(fn.name(), fn.n_instructions(), body)}"
+    return ca.Function.jit(name, body, ins, outs, sp_in, sp_out, JIT_OPTS)
+
+
+@cache
+def transpose_c(R: int, C: int) -> ca.Function:
+    """fx_trans_RxC(x[R x C]) -> y[C x R] = x^T for dense x, a plain double loop (CasADi's
+    transpose walks sparsity tables with an integer work array).  A null x reads as zeros."""
+    body = (
+        "  casadi_int i, j;\n"
+        "  if (!y) return 0;\n"
+        f"  if (!x) {{\n    for (i = 0; i < {R * C}; ++i) y[i] = 0;\n    return 0;\n  }}\n"
+        f"  for (i = 0; i < {R}; ++i)\n    for (j = 0; j < {C}; ++j) y[j + i * {C}] = x[i + j * {R}];\n"
+        "  return 0;\n"
+    )
+    return ca.Function.jit(f"fx_trans_{R}x{C}", body, ["x"], ["y"], [ca.Sparsity.dense(R, C)], [ca.Sparsity.dense(C, R)], JIT_OPTS)
