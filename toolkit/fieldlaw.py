@@ -12,6 +12,7 @@ import numpy as np
 
 from .ckarrays import ArraysLayout, kernel_sweep_c, node_sweep_c
 from .ckernel import CReductions, Reductions
+from .cmap import rows_map_c
 from .cupdate import update_tail_c
 from .cx import Cx
 from .design import FieldSpec
@@ -387,19 +388,28 @@ class FieldLaw:
         return angular_dft(g, self.used_modes) * gains["cg"].T() + history
 
     def modal_phi(self, phi: Cx, c_loops: bool = False) -> Cx:
-        """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode.  Every product
-        has the data on the left and a sparse constant on the right (vectorisable C).  c_loops:
-        the rings' FFTs as one C loop over the rings (`fourier.angular_dft_rows_c`; code
-        generation only, bit for bit the map)."""
-        # Nm x (M - 2): each ring's straight-line FFT, mapped over the rings; dense, so that a real
-        # field's zero Im of modes 0, N/2 does not send the products below to the general kernel
+        """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode, `sine_function`
+        of each row of the rings' FFTs (Nm x (M - 2), the straight-line FFT of each ring mapped
+        over the rings).  c_loops: the FFTs as one C loop over the rings
+        (`fourier.angular_dft_rows_c`) and the sine transforms as one over the modes (code
+        generation only, bit for bit the maps)."""
         if c_loops:
             out = angular_dft_rows_c(phi, self.used_modes)
-        else:
-            out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
+            return out.map(lambda x: rows_map_c(self.sine_function, self.Nm)(x))
+        out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
+        sine = self.sine_function.map(self.Nm)
+        return out.map(lambda x: sine(x.T).T)
+
+    @cached_property
+    def sine_function(self) -> ca.Function:
+        """phi_l = S phi_q of one angular mode (ring values -> sine coefficients) as straight-line
+        SX through `projector_factors` (their entries +-1 fold into additions): mapped over the
+        modes in `modal_phi`, or one C loop over them that gcc vectorises (`cmap.rows_map_c`)."""
+        x = ca.SX.sym("x", self.M - 2)
+        y = x.T
         for factor in self.projector_factors:
-            out = out.map(lambda x, f=factor: ca.mtimes(x, f))
-        return out
+            y = ca.mtimes(y, factor)
+        return ca.Function(f"sine{self.M - 2}x{len(self.series.sigma)}", [x], [ca.densify(y).T])
 
     def _e_gain(self, arrays: dict) -> tuple[Cx, Cx]:
         """E scaled by the series gain, and by gain * sigma: I x (K+1), masked."""
