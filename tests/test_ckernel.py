@@ -341,7 +341,8 @@ def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
         pred = law.predicted(arrays, phi_ln)
         h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred)
         plain = ca.Function("plain", [*syms, dhat], [law.tau(h, law.p1(arrays, phi_ln, rows[:, 0], predicted=pred))])
-        fused = _compiled(ca.Function(f"tail_{name}", [*syms, dhat], [law.tau_c(arrays, dhat, rows, pred)]), tmp_path)
+        pairs = law.predicted_pairs(arrays, phi_ln)
+        fused = _compiled(ca.Function(f"tail_{name}", [*syms, dhat], [law.tau_c(arrays, dhat, rows, pairs)]), tmp_path)
         for _ in range(10):
             vals = [rng.standard_normal(s.shape) * 10.0 ** rng.uniform(-2, 2) for s in syms]
             dh = rng.uniform(d.delay.lower, d.delay.upper)

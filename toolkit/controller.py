@@ -146,10 +146,10 @@ class Controller:
             th = self._used_columns(law, th)
             rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
             phi_ln = law.modal_phi(phi, c_loops)
-            pred = law.predicted(arrays, phi_ln)
             if c_loops:  # h, P1 and tau in C loops only: nothing else reads h and P1
-                out.update(tau=law.tau_c(arrays, dhat, rows, pred), phi_ln=phi_ln)
+                out.update(tau=law.tau_c(arrays, dhat, rows, law.predicted_pairs(arrays, phi_ln)), phi_ln=phi_ln)
             else:
+                pred = law.predicted(arrays, phi_ln)
                 h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred)
                 p1 = law.p1(arrays, phi_ln, rows[:, 0], predicted=pred)
                 out.update(h=h, P1=p1, tau=law.tau(h, p1), phi_ln=phi_ln)

@@ -78,11 +78,14 @@ def convolution_rows_c(R: int, K: int) -> ca.Function:
 
 @cache
 def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> ca.Function:
-    """fx_tail_RxK(v_re, v_im, c_re, c_im, p_re, p_im, w_re, w_im, F[R x (K+1)], ig_re[, ig_im]
-    [1 x (K+1)], dhat) -> dots[R]: per mode (row) n, Re <h_n, M P1_n> of the update law (equ-tau)
-    from its parts, modes as rows: h = (v - c dhat) - p F (`FieldLaw.transformation`: v the
-    actuator state, c the convolution, p the predicted term), P1 = ((w - mu p) + v(0) ig) F
-    (`FieldLaw.p1`, form A), y = P1 M (M the tridiagonal mass matrix, `operators.mass_matrix`:
+    """fx_tail_RxK(v_re, v_im, c_re, c_im [R x (K+1)], q_re, q_im [R x 2(K+1)], F[R x (K+1)],
+    ig_re[, ig_im] [1 x (K+1)], dhat) -> dots[R]: per mode (row) n, Re <h_n, M P1_n> of the
+    update law (equ-tau) from its parts, modes as rows: h = (v - c dhat) - p F
+    (`FieldLaw.transformation`: v the actuator state, c the convolution, p the predicted term),
+    P1 = ((w - mu p) + v(0) ig) F
+    (`FieldLaw.p1`, form A; p and w interleaved in q, columns 2k and 2k + 1, as
+    `FieldLaw.predicted_pairs` forms them), y = P1 M (M the tridiagonal mass matrix,
+    `operators.mass_matrix`:
     each entry 0 + P1_(k-1) M_(k-1,k) + P1_k M_kk + P1_(k+1) M_(k+1,k), CasADi's order), dots =
     sum_k Re h Re y + sum_k Im h Im y, each sum left to right (`FieldLaw.tau`): the same
     arithmetic in the same order as the plain graph, in one pass that keeps three columns of P1
@@ -112,8 +115,8 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
             )
             + f"      for (i = 0; i < {R}; ++i) {{\n"
             f"        yr = {y('r')};\n        yi = {y('i')};\n"
-            f"        hr = (v_re[i + {k} * {R}] - c_re[i + {k} * {R}] * dh) - p_re[i + {k} * {R}] * F[i + {k} * {R}];\n"
-            f"        hi = (v_im[i + {k} * {R}] - c_im[i + {k} * {R}] * dh) - p_im[i + {k} * {R}] * F[i + {k} * {R}];\n"
+            f"        hr = (v_re[i + {k} * {R}] - c_re[i + {k} * {R}] * dh) - q_re[i + 2 * {k} * {R}] * F[i + {k} * {R}];\n"
+            f"        hi = (v_im[i + {k} * {R}] - c_im[i + {k} * {R}] * dh) - q_im[i + 2 * {k} * {R}] * F[i + {k} * {R}];\n"
             f"        dr[i] {acc} hr * yr;\n        di[i] {acc} hi * yi;\n"
             "      }\n    }\n"
         )
@@ -122,8 +125,8 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
         "    {\n"
         f"      casadi_real *restrict sr = qr[{slot}], *restrict si = qi[{slot}];\n"
         f"      for (i = 0; i < {R}; ++i) {{\n"
-        f"        sr[i] = ((w_re[i + ({k}) * {R}] - mu[i] * p_re[i + ({k}) * {R}]) + (t0r[i] * igr[{k}]{ig_im[0].format(k=k)})) * F[i + ({k}) * {R}];\n"
-        f"        si[i] = ((w_im[i + ({k}) * {R}] - mu[i] * p_im[i + ({k}) * {R}]) + ({ig_im[1].format(k=k)}t0i[i] * igr[{k}])) * F[i + ({k}) * {R}];\n"
+        f"        sr[i] = ((q_re[i + (2 * ({k}) + 1) * {R}] - mu[i] * q_re[i + 2 * ({k}) * {R}]) + (t0r[i] * igr[{k}]{ig_im[0].format(k=k)})) * F[i + ({k}) * {R}];\n"
+        f"        si[i] = ((q_im[i + (2 * ({k}) + 1) * {R}] - mu[i] * q_im[i + 2 * ({k}) * {R}]) + ({ig_im[1].format(k=k)}t0i[i] * igr[{k}])) * F[i + ({k}) * {R}];\n"
         "      }\n    }\n"
     )
     rotate = (
@@ -140,7 +143,7 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
         + real_array("md", diag)
         + real_array("mp", upper)
         + "  if (!dots) return 0;\n"
-        "  if (!v_re || !v_im || !c_re || !c_im || !p_re || !p_im || !w_re || !w_im || !F || !igr"
+        "  if (!v_re || !v_im || !c_re || !c_im || !q_re || !q_im || !F || !igr"
         + (" || !igi" if complex_ig else "")
         + f" || !dhat) {{\n    for (i = 0; i < {R}; ++i) dots[i] = 0;\n    return 0;\n  }}\n"
         "  dh = dhat[0];\n  t0r = v_re;\n  t0i = v_im;\n"
@@ -159,6 +162,7 @@ def update_tail_c(R: int, K: int, mu: tuple, mass: tuple, complex_ig: bool) -> c
         + f"  for (i = 0; i < {R}; ++i) dots[i] = dr[i] + di[i];\n"
         "  return 0;\n"
     )
-    names = ["v_re", "v_im", "c_re", "c_im", "p_re", "p_im", "w_re", "w_im", "F", "igr"] + (["igi"] if complex_ig else []) + ["dhat"]
-    sp = [ca.Sparsity.dense(R, K + 1)] * 9 + [ca.Sparsity.dense(1, K + 1)] * (2 if complex_ig else 1) + [ca.Sparsity.dense(1, 1)]
+    names = ["v_re", "v_im", "c_re", "c_im", "q_re", "q_im", "F", "igr"] + (["igi"] if complex_ig else []) + ["dhat"]
+    sp = [ca.Sparsity.dense(R, K + 1)] * 4 + [ca.Sparsity.dense(R, 2 * (K + 1))] * 2 + [ca.Sparsity.dense(R, K + 1)]
+    sp += [ca.Sparsity.dense(1, K + 1)] * (2 if complex_ig else 1) + [ca.Sparsity.dense(1, 1)]
     return ca.Function.jit(f"fx_tail_{R}x{K}_{tag(mu, mass)}", body, names, ["dots"], sp, [ca.Sparsity.dense(R, 1)], JIT_OPTS)

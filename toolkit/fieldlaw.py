@@ -418,15 +418,20 @@ class FieldLaw:
         E = arrays["E"]
         return E * (const(ser.gain) @ ones), E * (const(ser.gain * ser.sigma) @ ones)
 
-    def predicted(self, arrays: dict, phi_ln: Cx) -> tuple[Cx, Cx]:
-        """(int gamma_n(s_k, tau) phi_n dtau, the same with gamma's s-derivative kernel): Nm x (K+1)
-        each, from one product of phi_ln (modes as rows) with the columns of E g and E g sigma
+    def predicted_pairs(self, arrays: dict, phi_ln: Cx) -> Cx:
+        """The two terms of `predicted` interleaved, Nm x 2(K+1) (column 2k the first, 2k + 1 the
+        second), as one product of phi_ln (modes as rows) with the columns of E g and E g sigma
         interleaved: adjacent columns of one pattern, which the generated C takes in one pass
-        (`cproducts.product_c`)."""
+        (`cproducts.product_c`), and which the update law's C loop reads in place."""
         Eg, Egs = self._e_gain(arrays)
         k1 = self.K + 1
         order = [c for k in range(k1) for c in (k, k1 + k)]
-        both = phi_ln @ _hcat(Eg, Egs).map(lambda x: x[:, order])
+        return phi_ln @ _hcat(Eg, Egs).map(lambda x: x[:, order])
+
+    def predicted(self, arrays: dict, phi_ln: Cx) -> tuple[Cx, Cx]:
+        """(int gamma_n(s_k, tau) phi_n dtau, the same with gamma's s-derivative kernel): Nm x (K+1)
+        each (`predicted_pairs`, split)."""
+        both = self.predicted_pairs(arrays, phi_ln)
         return both[:, 0::2], both[:, 1::2]
 
     def transformation(self, arrays: dict, dhat, phi_ln: Cx, theta_rows: Cx, predicted=None) -> Cx:
@@ -470,14 +475,14 @@ class FieldLaw:
         """-4 pi sum_n multiplicity_n per_mode_n (equ-tau over all N modes)."""
         return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
 
-    def tau_c(self, arrays: dict, dhat, theta_rows: Cx, predicted: tuple[Cx, Cx]):
+    def tau_c(self, arrays: dict, dhat, theta_rows: Cx, pairs: Cx):
         """`tau` of `transformation` and `p1` (form A) with h, P1 and the per-mode sums in one C
         loop (`cupdate.update_tail_c`) and the convolution in another, for code generation only:
-        the same arithmetic in the same order as the plain graph (bit for bit, tests)."""
+        the same arithmetic in the same order as the plain graph (bit for bit, tests); pairs:
+        `predicted_pairs`."""
         conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows)
-        plain, weighted = predicted
         ig = self._input_row(arrays)
-        parts = [theta_rows, conv, plain, weighted]
+        parts = [theta_rows, conv, pairs]
         if any(p.re is None or p.im is None for p in parts) or ig.re is None:
             raise ValueError("the update law's C loop takes complex vartheta, convolution and predicted terms")
         Mm = mass_matrix(self.K)
