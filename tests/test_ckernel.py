@@ -357,18 +357,22 @@ def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
 )
 def test_kernel_arrays_loop_is_the_plain_graph(design, kernels, M, tmp_path):
     """FieldLaw.kernel_arrays and gains with their C loops (ckarrays) compiled = the plain graph
-    bit for bit: E (same sparsity), F, A, B, G1 and the gains W, cg, G1w at Dh across
+    bit for bit: E (same sparsity), F, A, B, G1, the gains W, cg, G1w and the convolution's
+    A + [0 | B] at Dh across
     [D_lo, D_hi], with and without the continuum's tails; complex kernels (u of the complex
     design) keep the graph."""
     d = load_design(ROOT / "designs" / f"{design}.toml")
     if M is not None:
         d = d.replace(grid=dataclasses.replace(d.grid, M=M, N=8, actuator_nodes=9))
     ctrl = Controller(d, kernels)
-    keys = ("E", "F", "A", "B", "G1", "W", "cg", "G1w")
+    keys = ("E", "F", "A", "B", "G1", "W", "cg", "G1w", "AB")
 
     def parts(law, dhat, c_loops):
         arrays = law.kernel_arrays(dhat, c_loops)
         both = {**arrays, **law.gains(arrays, dhat)}
+        if "AB" not in both:  # the sum operators.convolve forms (the C loops form it for real kernels)
+            A, B = arrays["A"].re, arrays["B"].re
+            both["AB"] = A + ca.horzcat(ca.MX.zeros(A.shape[0], 1), B[:, : law.K - 1])
         return [both[k] if isinstance(both[k], ca.MX) else both[k].re for k in keys]
 
     for name, law in ctrl.laws.items():

@@ -9,7 +9,7 @@ copies, the lagged sums and scalings of the gains).  Here they are two sweeps:
 `kernel_sweep_c` over the series modes l (psi0, psi1 of the column l, the powers of row l of E,
 their terms of A, B and G1 added into the class sums Ac, Bc), and `node_sweep_c` over the nodes
 k (the powers of exp(-Dh Delta mu), F, A and B on the modes' rows, and row K - k of W).  The
-class sums pass between the two through CasADi's work array; each loop keeps at most 9 U
+class sums pass between the two through CasADi's work array; each loop keeps at most 10 U
 doubles on the stack.  Every value is the plain graph's arithmetic in the plain graph's order,
 so the compiled C equals it bit for bit (tests/test_ckernel.py); real kernels only (complex
 series keep the graph).  No evaluation in Python.
@@ -188,13 +188,14 @@ def kernel_sweep_c(lay: ArraysLayout) -> ca.Function:
 @cache
 def node_sweep_c(lay: ArraysLayout) -> ca.Function:
     """fx_kk_<tag>(dhat, emu[U], Ac[U x K], Bc[U x K]) -> F[Nm x (K+1)], A[Nm x K], B[Nm x K],
-    W[K x Nm], cg[Nm]: the sweep over the nodes k that completes `FieldLaw.kernel_arrays` from
+    AB[Nm x K], W[K x Nm], cg[Nm]: the sweep over the nodes k that completes `FieldLaw.kernel_arrays` from
     `kernel_sweep_c`'s class sums, and forms the gains W and cg of `FieldLaw.gains`, in the order
     of the plain graph:
 
     * F_nk = flush(emu_u^k) for the class u of mode n (powers by repeated products);
     * A_nk = Ac_uk F_uk (+ T1_u / Dh - T2_u / (Dh^2 Delta) on k = 0 and + 0 beyond, with the
-      continuum's tails), B_nk likewise (+ T2_u / (Dh^2 Delta));
+      continuum's tails), B_nk likewise (+ T2_u / (Dh^2 Delta)), AB_nk = A_nk + B_n,k-1 (+ 0
+      on k = 0), the convolution's sum (`operators.convolve`);
     * den_n = 1 - A_n0 Dh, W_jn = flush(H_nj (Dh / den_n)) with H_n0 = B_n,K-1 and H_nj =
       B_n,K-1-j + A_n,K-j, cg_n = flush(F_nK / den_n).
 
@@ -219,7 +220,7 @@ def node_sweep_c(lay: ArraysLayout) -> ca.Function:
 
     body = (
         "  casadi_int k, n, u;\n"
-        f"  casadi_real dh, v, pm[{U}], fu[{U}], xa[{U}], xb[{U}], pb[{U}], den[{U}], sc[{U}];\n"
+        f"  casadi_real dh, v, pm[{U}], fu[{U}], xa[{U}], xb[{U}], xs[{U}], pb[{U}], den[{U}], sc[{U}];\n"
         + (f"  casadi_real r2, ta[{U}], tb[{U}];\n" if tails else "")
         + int_array("cls", lay.index)
         + (real_array("t1", lay.tails[0]) + real_array("t2", lay.tails[1]) if tails else "")
@@ -247,6 +248,8 @@ def node_sweep_c(lay: ArraysLayout) -> ca.Function:
         "    }\n"
         + rows("A", "xa")
         + rows("B", "xb")
+        + f"    for (u = 0; u < {U}; ++u) xs[u] = xa[u] + (k == 0 ? 0.0 : pb[u]);\n"
+        + rows("AB", "xs")
         + "    if (k == 0) {\n"
         f"      for (u = 0; u < {U}; ++u) {{\n        den[u] = 1.0 - xa[u] * dh;\n        sc[u] = dh / den[u];\n      }}\n"
         "    } else {\n"
@@ -259,6 +262,6 @@ def node_sweep_c(lay: ArraysLayout) -> ca.Function:
         "  return 0;\n"
     )
     sp_in = [ca.Sparsity.dense(1, 1), ca.Sparsity.dense(U, 1), ca.Sparsity.dense(U, K), ca.Sparsity.dense(U, K)]
-    sp_out = [ca.Sparsity.dense(Nm, K + 1), ca.Sparsity.dense(Nm, K), ca.Sparsity.dense(Nm, K), ca.Sparsity.dense(K, Nm), ca.Sparsity.dense(Nm, 1)]
+    sp_out = [ca.Sparsity.dense(Nm, K + 1)] + [ca.Sparsity.dense(Nm, K)] * 3 + [ca.Sparsity.dense(K, Nm), ca.Sparsity.dense(Nm, 1)]
     name = f"fx_kk_{U}x{Nm}x{K}_{tag(lay)}"
-    return ca.Function.jit(name, body, ["dhat", "emu", "Ac", "Bc"], ["F", "A", "B", "W", "cg"], sp_in, sp_out, JIT_OPTS)
+    return ca.Function.jit(name, body, ["dhat", "emu", "Ac", "Bc"], ["F", "A", "B", "AB", "W", "cg"], sp_in, sp_out, JIT_OPTS)

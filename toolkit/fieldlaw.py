@@ -191,7 +191,7 @@ class FieldLaw:
         (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
         c_loops: for real kernels, the same arrays from two C loops (`ckarrays`, code generation
         only, bit for bit these), which also form the gains W and cg (key "gains", read by
-        `gains`).
+        `gains`) and the sum AB = A + [0 | B] of the convolution (`operators.convolve`).
         """
         if c_loops and self.arrays_layout is not None:
             return self._kernel_arrays_c(dhat)
@@ -279,8 +279,9 @@ class FieldLaw:
             g0, _, g1, _ = psi_function(False).map(len(small))(z.T, ez.T)
             args += [g0.T, g1.T]
         E, Ac, Bc, G1 = kernel_sweep_c(lay)(*args)
-        F, A, B, W, cg = node_sweep_c(lay)(dhat, e_mu, Ac, Bc)
-        return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1), "gains": {"W": Cx(W), "cg": Cx(cg)}}
+        F, A, B, AB, W, cg = node_sweep_c(lay)(dhat, e_mu, Ac, Bc)
+        gains = {"W": Cx(W), "cg": Cx(cg)}
+        return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1), "AB": Cx(AB), "gains": gains}
 
     def kernel_arrays_numpy(self, dhat: float) -> dict:
         """The same arrays as `kernel_arrays`, in plain numpy (an independent second path)."""
@@ -480,7 +481,7 @@ class FieldLaw:
         loop (`cupdate.update_tail_c`) and the convolution in another, for code generation only:
         the same arithmetic in the same order as the plain graph (bit for bit, tests); pairs:
         `predicted_pairs`."""
-        conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows)
+        conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows, arrays.get("AB"))
         ig = self._input_row(arrays)
         parts = [theta_rows, conv, pairs]
         if any(p.re is None or p.im is None for p in parts) or ig.re is None:

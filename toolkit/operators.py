@@ -246,12 +246,17 @@ def convolution_function(K: int) -> ca.Function:
     return ca.Function("convolve", [ab, b, v], [ca.vertcat(*rows)])
 
 
-def convolve(A: Cx, B: Cx, v: Cx, real_convolution) -> Cx:
+def convolve(A: Cx, B: Cx, v: Cx, real_convolution, AB: Cx | None = None) -> Cx:
     """Per-mode convolution `convolution_function` with the modes as rows: A, B (R x K), v and
     the result R x (K+1); complex through four (or two) real ones, each
-    real_convolution(ab, b, v) (`ckernel.Reductions.convolve_rows` or its C loop)."""
+    real_convolution(ab, b, v) (`ckernel.Reductions.convolve_rows` or its C loop), with
+    ab = A + [0 | B[:, :K-1]] (AB, if given, is that sum formed beforehand)."""
     K = A.re.shape[1]
     ab = lambda a, b: a + ca.horzcat(ca.MX.zeros(b.shape[0], 1), b[:, : K - 1])
+    if AB is not None:
+        if A.im is not None:
+            raise ValueError("convolve takes a precomputed A + B only for real A, B")
+        return Cx(real_convolution(AB.re, B.re, v.re), None if v.im is None else real_convolution(AB.re, B.re, v.im))
     re = (ab(A.re, B.re), B.re)
     out_re = real_convolution(*re, v.re)
     out_im = real_convolution(*re, v.im) if v.im is not None else None
