@@ -159,13 +159,27 @@ class NaiveDense:
         return np.linalg.solve(lhs, rhs) / self.w[-1]
 
 
+def _sx_operations(f: ca.Function) -> int:
+    """Arithmetic operations of a straight-line SX Function (inputs, outputs and constants not
+    counted), times n for a Map of one; 0 for other Functions."""
+    if f.is_a("Map"):
+        info = f.info()
+        return int(info["n"]) * _sx_operations(info["f"])
+    if not f.is_a("SXFunction"):
+        return 0
+    skip = (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST)
+    return sum(f.instruction_id(k) not in skip for k in range(f.n_instructions()))
+
+
 def census(fn: ca.Function) -> dict:
     """Operation count of an MX Function: multiply-adds of every matrix product (nonzeros of the
-    right factor times those of the matching columns of the left), grouped by shape; elements of
-    psi and other sub-Function calls; exponentials."""
+    right factor times those of the matching columns of the left), grouped by shape; the
+    arithmetic operations of the straight-line SX Functions it calls (FFTs, sine transforms,
+    psi, the law's transforms); sub-Function calls; exponentials."""
     groups: dict = {}
     calls: dict = {}
     exps = 0
+    sx_ops = 0
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
         if op == ca.OP_MTIMES:
@@ -179,6 +193,7 @@ def census(fn: ca.Function) -> dict:
         elif op == ca.OP_CALL:
             f = fn.instruction_MX(k).which_function()
             calls[f.name()] = calls.get(f.name(), 0) + 1
+            sx_ops += _sx_operations(f)
         elif op == ca.OP_EXP:
             exps += fn.instruction_MX(k).nnz()
     top = sorted(groups.items(), key=lambda kv: -kv[1][1])
@@ -187,6 +202,7 @@ def census(fn: ca.Function) -> dict:
         "products": sum(n for n, _ in groups.values()),
         "top": [(k, n, c) for k, (n, c) in top[:4]],
         "calls": calls,
+        "sx_ops": sx_ops,
         "exp": exps,
     }
 
@@ -480,7 +496,8 @@ def main(argv=None) -> dict:
         top = ", ".join(f"{k} x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
         print(
             f"{which}: {c['macs'] / 1e6:.2f} M multiply-adds in {c['products']} products ({top}); "
-            f"{c['gmac_per_s']:.2f} G/s at the measured C time; calls {c['calls']}; {c['exp']} exp"
+            f"{c['gmac_per_s']:.2f} G/s at the measured C time; {c['sx_ops'] / 1e6:.2f} M operations "
+            f"of straight-line SX; calls {c['calls']}; {c['exp']} exp"
         )
     print("\ntargets")
     for k, v in met.items():
@@ -541,20 +558,22 @@ def markdown(res: dict) -> str:
     lines += [
         "",
         "| graph | multiply-adds in products | largest products (shape x count: multiply-adds) "
-        + "| rate at the C time | sub-Function calls |",
-        "|---|---|---|---|---|",
+        + "| rate at the C time | operations of straight-line SX | sub-Function calls |",
+        "|---|---|---|---|---|---|",
     ]
     for which in ("step", "law", "gains", "law_gains", "law_fixed"):
         c = res["census"][which]
         if which in ("law_fixed", "law_gains"):
             which += " (the plain CasADi graph; its C has C loops and straight-line FFTs instead)"
+        elif which == "gains":
+            which += " (the plain graph; in its C the kernel arrays and gains are two C loops)"
         elif which in ("step", "law"):
-            which += " (the law's ring and history sums are C loops in its C)"
+            which += " (the plain graph; in its C the kernel arrays and gains, the law's sums and the maps are C loops)"
         top = "; ".join(f"`{k}` x{n}: {m / 1e3:.0f} k" for k, n, m in c["top"])
         calls = ", ".join(f"`{k}` x{v}" for k, v in c["calls"].items())
         lines.append(
             f"| {which} | {c['macs'] / 1e6:.2f} M in {c['products']} | {top} | "
-            f"{c['gmac_per_s']:.2f} G/s | {calls} |"
+            f"{c['gmac_per_s']:.2f} G/s | {c['sx_ops'] / 1e6:.2f} M | {calls} |"
         )
     lines += [
         "",

@@ -453,6 +453,10 @@ def generate(
             opt=DEFAULT_OPT,
             c_bytes=len(c_text.encode()),
             c_loops=sorted(set(re.findall(r"/\* (fx_\w+):", c_text))),
+            # the toolkit loops' local arrays: 8 Nm doubles (update tail), 10 U (node sweep)
+            stack_bytes=8 * max(8 * design.grid.N, 10 * (design.grid.N // 2 + 1)),
+            # the straight-line loops' scalars (cmap.rows_map_c: one per SX work slot)
+            scalar_bytes=8 * (1 + max((int(v) for v in re.findall(r"casadi_real a(\d+);", c_text)), default=-1)),
             inputs=io(False, fn.name_in()),
             outputs=io(True, fn.name_out()),
             w_bytes=8 * work["sz_w"] + 8 * work["sz_iw"],
