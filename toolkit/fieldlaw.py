@@ -199,12 +199,10 @@ class FieldLaw:
         d = 1.0 / K
         mu_u, index = self.angular_classes
         U = len(mu_u)
-        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
-        e_sig = (sig * (dhat * d)).exp()  # I x 1
+        e_sig, e_mu = self._exponentials(dhat)
         E_full = powers(e_sig, K)  # I x (K+1)
         mask = ca.sparsify(ca.DM(self.mode_mask))
         E = flush_tiny(E_full.map(lambda x: x * mask))  # terms below tol at every Dh >= D_lo dropped
-        e_mu = ca.exp(-dhat * d * ca.DM(mu_u))  # U x 1
         Fu = flush_tiny(powers(Cx(e_mu), K)).re  # U x (K+1)
         rate, coef = self._rate_and_coef()
         Z = rate * (dhat * d)  # U x I
@@ -224,13 +222,24 @@ class FieldLaw:
         G1 = const(self.projector.T) @ (const(ser.gain) * E[:, K])  # m: gamma_0(1, tau_q) h
         return {"E": E, "F": F, "A": A, "B": B, "G1": G1}
 
+    @property
+    def _sigma(self) -> Cx:
+        """sigma_l as a Cx of DM (I x 1; no imaginary part for real kernels)."""
+        sig = self.series.sigma
+        return Cx(ca.DM(np.real(sig)), ca.DM(np.imag(sig)) if self.complex_kernels else None)
+
+    def _exponentials(self, dhat) -> tuple[Cx, ca.MX]:
+        """(exp(Dh Delta sigma_l), I x 1, and exp(-Dh Delta mu_u) of the classes, U x 1)."""
+        d = 1.0 / self.K
+        mu_u, _ = self.angular_classes
+        return (self._sigma * (dhat * d)).exp(), ca.exp(-dhat * d * ca.DM(mu_u))
+
     def _rate_and_coef(self) -> tuple[Cx, Cx]:
         """(sigma_l - mu_u, U x I, and c_l Delta tiled to U x I) as the constants of `kernel_arrays`."""
         ser = self.series
         mu_u, _ = self.angular_classes
         U, I = len(mu_u), len(ser.sigma)
-        sig = Cx(ca.DM(np.real(ser.sigma)), ca.DM(np.imag(ser.sigma)) if self.complex_kernels else None)
-        rate = Cx(ca.DM.ones(U, 1)) @ sig.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))
+        rate = Cx(ca.DM.ones(U, 1)) @ self._sigma.T() - Cx(ca.DM(mu_u) @ ca.DM.ones(1, I))
         return rate, Cx(ca.DM.ones(U, 1)) @ const(ser.input_gain * ser.gain * (1.0 / self.K)).T()
 
     @cached_property
@@ -266,13 +275,12 @@ class FieldLaw:
     def _kernel_arrays_c(self, dhat) -> dict:
         """`kernel_arrays` for real kernels: the exponentials and the small pairs' psi values as in
         the graph, the rest and the gains W, cg in the two loops of `ckarrays`."""
-        lay, ser, d = self.arrays_layout, self.series, 1.0 / self.K
-        mu_u, _ = self.angular_classes
-        e_sig = ca.exp(ca.DM(np.real(ser.sigma)) * (dhat * d))
-        e_mu = ca.exp(-dhat * d * ca.DM(mu_u))
+        lay, d = self.arrays_layout, 1.0 / self.K
+        e_sig, e_mu = self._exponentials(dhat)
+        e_sig = e_sig.re
         args = [dhat, e_sig, e_mu]
         if lay.small:
-            U = len(mu_u)
+            U = len(self.angular_classes[0])
             small = np.asarray(lay.small)
             z = ca.DM(np.asarray(lay.rate)[small]) * (dhat * d)
             ez = flush_tiny(Cx(e_mu[(small % U).tolist()] * e_sig[(small // U).tolist()])).re
@@ -280,7 +288,7 @@ class FieldLaw:
             args += [g0.T, g1.T]
         E, Ac, Bc, G1 = kernel_sweep_c(lay)(*args)
         F, A, B, AB, W, cg = node_sweep_c(lay)(dhat, e_mu, Ac, Bc)
-        gains = {"W": Cx(W), "cg": Cx(cg)}
+        gains = {"cg": Cx(cg), "W": Cx(W)}
         return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1), "AB": Cx(AB), "gains": gains}
 
     def kernel_arrays_numpy(self, dhat: float) -> dict:

@@ -253,11 +253,9 @@ def convolve(A: Cx, B: Cx, v: Cx, real_convolution, AB: Cx | None = None) -> Cx:
     ab = A + [0 | B[:, :K-1]] (AB, if given, is that sum formed beforehand)."""
     K = A.re.shape[1]
     ab = lambda a, b: a + ca.horzcat(ca.MX.zeros(b.shape[0], 1), b[:, : K - 1])
-    if AB is not None:
-        if A.im is not None:
-            raise ValueError("convolve takes a precomputed A + B only for real A, B")
-        return Cx(real_convolution(AB.re, B.re, v.re), None if v.im is None else real_convolution(AB.re, B.re, v.im))
-    re = (ab(A.re, B.re), B.re)
+    if AB is not None and (A.im is not None or AB.im is not None):
+        raise ValueError("convolve takes a precomputed A + B only for real A, B")
+    re = (ab(A.re, B.re) if AB is None else AB.re, B.re)
     out_re = real_convolution(*re, v.re)
     out_im = real_convolution(*re, v.im) if v.im is not None else None
     if A.im is not None:
