@@ -14,7 +14,7 @@ import pytest
 
 from toolkit import codegen
 from toolkit.ckernel import CReductions, Reductions, straight_line
-from toolkit.cmap import rows_map_c
+from toolkit.cmap import product_chain_rows_c
 from toolkit.controller import Controller
 from toolkit.cproducts import with_c_products
 from toolkit.cx import Cx
@@ -208,23 +208,28 @@ def test_row_loop_fft_is_the_mapped_fft(N, C, tmp_path):
 @needs_cc
 @pytest.mark.parametrize("M", [9, 51])
 def test_sine_row_loop_is_the_projector(M, tmp_path):
-    """FieldLaw.sine_function through cmap.rows_map_c (one C loop over the modes) compiled = the
-    function mapped over the modes bit for bit, and = S x (numpy, the trapezoid projector) to
-    1e-14 of the largest coefficient; it takes fewer multiplications than S has entries."""
+    """The sine projector's factors through cmap.product_chain_rows_c (one C loop over the modes)
+    compiled = the plain graph's products (FieldLaw.modal_phi's chain) bit for bit, and = S x
+    (numpy, the trapezoid projector) to 1e-14 of the largest coefficient; a null input reads as
+    zeros."""
     d = load_design(ROOT / "designs" / "paper.toml")
     d = d.replace(grid=dataclasses.replace(d.grid, M=M))
     law = Controller(d).laws["u"]
-    fn, R = law.sine_function, law.Nm
+    factors, R = law.projector_factors, law.Nm
     X = ca.MX.sym("X", R, M - 2)
-    lib = _compiled(ca.Function("sines", [X], [rows_map_c(fn, R)(X)]), tmp_path)
-    mapped = ca.Function("m", [X], [fn.map(R)(X.T).T])
-    muls = sum(fn.instruction_id(k) == ca.OP_MUL for k in range(fn.n_instructions()))
-    assert muls < law.projector.size
+    chain = X
+    for f in factors:
+        chain = ca.mtimes(chain, f)
+    lib = _compiled(ca.Function("sines", [X], [product_chain_rows_c(factors, R)(X)]), tmp_path)
+    plain = ca.Function("m", [X], [chain])
     vals = np.random.default_rng(M).standard_normal((R, M - 2))
     got = np.asarray(lib(vals))
-    assert np.array_equal(got, np.asarray(mapped(vals)))
+    assert np.array_equal(got, np.asarray(plain(vals)))
+    assert np.array_equal(np.signbit(got), np.signbit(np.asarray(plain(vals))))
     ref = vals @ law.projector.T
     assert np.max(np.abs(got - ref)) <= 1e-14 * np.max(np.abs(ref))
+    zero = _compiled(ca.Function("zero", [X], [product_chain_rows_c(factors, R)(ca.MX(R, M - 2))]), tmp_path)
+    assert not np.any(np.asarray(zero(vals)))
 
 
 def test_straight_line_fft_does_less_work_than_the_factors():

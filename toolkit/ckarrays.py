@@ -8,7 +8,8 @@ U x K and Nm x K arrays (powers, masks, flushes, psi0 and psi1, their products w
 copies, the lagged sums and scalings of the gains).  Here they are two sweeps:
 `kernel_sweep_c` over the series modes l (psi0, psi1 of the column l, the powers of row l of E,
 their terms of A, B and G1 added into the class sums Ac, Bc), and `node_sweep_c` over the nodes
-k (the powers of exp(-Dh Delta mu), F, A and B on the modes' rows, and row K - k of W).  The
+k (the powers of exp(-Dh Delta mu), F, A, B and A + [0 | B] on the modes' rows, row K - k of W,
+and cg).  The
 class sums pass between the two through CasADi's work array; each loop keeps at most 10 U
 doubles on the stack.  Every value is the plain graph's arithmetic in the plain graph's order,
 so the compiled C equals it bit for bit (tests/test_ckernel.py); real kernels only (complex

@@ -1,5 +1,6 @@
-"""A straight-line SX Function mapped over many vectors as one C loop that gcc vectorises across
-them, for the generated code, and the transpose that brings its results back to columns.
+"""A straight-line SX Function, or a chain of constant sparse products, applied to many vectors
+as one C loop that gcc vectorises across them, for the generated code; and the transpose that
+brings results back to columns.
 
 CasADi's `Function.map` calls the function once per vector, and its straight-line body runs
 one scalar at a time.  `rows_map_c` writes the same body (the SX algorithm, one C statement per
@@ -9,18 +10,22 @@ of them per SSE2 instruction (the straight-line FFT of 49 rings of 50: 6.4 us ag
 the map, measured alone).  Outputs as columns (entry k at k + r m) would not vectorise: gcc
 takes their stores as one interleaved group of m, which it cannot form.  Each value is the same
 IEEE operation on the same operands as in the SX Function, so the loop equals the map bit for
-bit (tests/test_ckernel.py).  No evaluation in Python.
+bit (tests/test_ckernel.py).  `product_chain_rows_c` does the same for x F_1 ... F_L with the
+additions of CasADi's products (the update law's sine projector), so that the plain graph keeps
+its products, which CasADi's virtual machine runs faster than a map of SX calls.  No evaluation
+in Python.
 """
 
 from __future__ import annotations
 
+import re
 from functools import cache
 
 import casadi as ca
 
 from .cbody import JIT_OPTS, tag
 
-__all__ = ["rows_map_c", "transpose_c"]
+__all__ = ["product_chain_rows_c", "rows_map_c", "transpose_c"]
 
 _BINARY = {ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}", ca.OP_DIV: "{0} / {1}"}
 _UNARY = {ca.OP_NEG: "-{0}", ca.OP_SQ: "{0} * {0}", ca.OP_TWICE: "{0} + {0}", ca.OP_ASSIGN: "{0}"}
@@ -100,3 +105,44 @@ def transpose_c(R: int, C: int) -> ca.Function:
         "  return 0;\n"
     )
     return ca.Function.jit(f"fx_trans_{R}x{C}", body, ["x"], ["y"], [ca.Sparsity.dense(R, C)], [ca.Sparsity.dense(C, R)], JIT_OPTS)
+
+
+def product_chain_rows_c(factors: tuple, R: int) -> ca.Function:
+    """fx_chain_<tag>_<R>(x[R x n0]) -> y[R x nL]: y = x F_1 F_2 ... F_L for constant (sparse) DM
+    factors, each row of x a vector, as one C loop over the rows that gcc vectorises (as in
+    `rows_map_c`).  Each entry of a product is 0 + the terms of its column of F_i in the order
+    of its nonzeros, which is CasADi's product of the plain graph (and `cproducts.product_c`): the
+    same bits.  A null x reads as zeros."""
+    key = tuple((f.size1(), f.size2(), tuple(f.sparsity().colind()), tuple(f.sparsity().row()), tuple(f.nonzeros())) for f in factors)
+    return _product_chain(key, R)
+
+
+@cache
+def _product_chain(key: tuple, R: int) -> ca.Function:
+    n0 = key[0][0]
+    names = [f"a{k}" for k in range(n0)]
+    lines = [f"{v} = x[r + {k * R}];" for k, v in enumerate(names)]
+    for stage, (rows, cols, colind, row, values) in enumerate(key):
+        if rows != len(names):
+            raise ValueError(f"product_chain_rows_c: factor {stage} has {rows} rows, its input {len(names)}")
+        out = [f"b{stage}_{j}" for j in range(cols)]
+        for j, v in enumerate(out):
+            terms = [f"{names[row[p]]} * {float(values[p])!r}" for p in range(colind[j], colind[j + 1])]
+            lines.append(f"{v} = " + "".join("(" for _ in terms) + "0.0" + "".join(f" + {t})" for t in terms) + ";")
+        names = out
+    lines += [f"y[r + {j * R}] = {v};" for j, v in enumerate(names)]
+    decl = sorted({w for line in lines for w in re.findall(r"\b([ab][0-9_]+)\b", line.split("=")[0])})
+    body = (
+        "  casadi_int r;\n"
+        + "".join(f"  casadi_real {v};\n" for v in decl)
+        + f"  static const casadi_real zeros[{R * n0}] = {{0}};\n"
+        "  const casadi_real *restrict xx = x ? x : zeros;\n"
+        "  if (!y) return 0;\n"
+        + _INDEPENDENT
+        + f"  for (r = 0; r < {R}; ++r) {{\n"
+        + "".join(f"    {line.replace('x[r', 'xx[r')}\n" for line in lines)
+        + "  }\n  return 0;\n"
+    )
+    nL = key[-1][1]
+    name = f"fx_chain_{n0}x{nL}_{R}_{tag(key)}"
+    return ca.Function.jit(name, body, ["x"], ["y"], [ca.Sparsity.dense(R, n0)], [ca.Sparsity.dense(R, nL)], JIT_OPTS)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .ckarrays import ArraysLayout, kernel_sweep_c, node_sweep_c
 from .ckernel import CReductions, Reductions
-from .cmap import rows_map_c
+from .cmap import product_chain_rows_c
 from .cupdate import update_tail_c
 from .cx import Cx
 from .design import FieldSpec
@@ -397,28 +397,21 @@ class FieldLaw:
         return angular_dft(g, self.used_modes) * gains["cg"].T() + history
 
     def modal_phi(self, phi: Cx, c_loops: bool = False) -> Cx:
-        """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode, `sine_function`
-        of each row of the rings' FFTs (Nm x (M - 2), the straight-line FFT of each ring mapped
-        over the rings).  c_loops: the FFTs as one C loop over the rings
-        (`fourier.angular_dft_rows_c`) and the sine transforms as one over the modes (code
-        generation only, bit for bit the maps)."""
+        """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode, the rings'
+        FFTs (Nm x (M - 2), the straight-line FFT of each ring mapped over the rings) times the
+        factors of S^T (`projector_factors`: data on the left, sparse constants on the right).
+        c_loops: the FFTs as one C loop over the rings (`fourier.angular_dft_rows_c`) and the
+        products as one over the modes (`cmap.product_chain_rows_c`), code generation only, bit
+        for bit these."""
         if c_loops:
             out = angular_dft_rows_c(phi, self.used_modes)
-            return out.map(lambda x: rows_map_c(self.sine_function, self.Nm)(x))
+            return out.map(lambda x: product_chain_rows_c(self.projector_factors, self.Nm)(x))
+        # dense, so that a real field's zero Im of modes 0, N/2 does not send the products below
+        # to the general kernel
         out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
-        sine = self.sine_function.map(self.Nm)
-        return out.map(lambda x: sine(x.T).T)
-
-    @cached_property
-    def sine_function(self) -> ca.Function:
-        """phi_l = S phi_q of one angular mode (ring values -> sine coefficients) as straight-line
-        SX through `projector_factors` (their entries +-1 fold into additions): mapped over the
-        modes in `modal_phi`, or one C loop over them that gcc vectorises (`cmap.rows_map_c`)."""
-        x = ca.SX.sym("x", self.M - 2)
-        y = x.T
         for factor in self.projector_factors:
-            y = ca.mtimes(y, factor)
-        return ca.Function(f"sine{self.M - 2}x{len(self.series.sigma)}", [x], [ca.densify(y).T])
+            out = out.map(lambda x, f=factor: ca.mtimes(x, f))
+        return out
 
     def _e_gain(self, arrays: dict) -> tuple[Cx, Cx]:
         """E scaled by the series gain, and by gain * sigma: I x (K+1), masked."""
