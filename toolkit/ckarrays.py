@@ -189,19 +189,19 @@ def kernel_sweep_c(lay: ArraysLayout) -> ca.Function:
 @cache
 def node_sweep_c(lay: ArraysLayout) -> ca.Function:
     """fx_kk_<tag>(dhat, emu[U], Ac[U x K], Bc[U x K]) -> F[Nm x (K+1)], A[Nm x K], B[Nm x K],
-    AB[Nm x K], W[K x Nm], cg[Nm]: the sweep over the nodes k that completes `FieldLaw.kernel_arrays` from
-    `kernel_sweep_c`'s class sums, and forms the gains W and cg of `FieldLaw.gains`, in the order
-    of the plain graph:
+    AB[Nm x K], W[K x Nm], cg[Nm]: the sweep over the nodes k that completes
+    `FieldLaw.kernel_arrays` from `kernel_sweep_c`'s class sums, and forms the gains W and cg of
+    `FieldLaw.gains`, in the order of the plain graph:
 
     * F_nk = flush(emu_u^k) for the class u of mode n (powers by repeated products);
     * A_nk = Ac_uk F_uk (+ T1_u / Dh - T2_u / (Dh^2 Delta) on k = 0 and + 0 beyond, with the
       continuum's tails), B_nk likewise (+ T2_u / (Dh^2 Delta)), AB_nk = A_nk + B_n,k-1 (+ 0
       on k = 0), the convolution's sum (`operators.convolve`);
     * den_n = 1 - A_n0 Dh, W_jn = flush(H_nj (Dh / den_n)) with H_n0 = B_n,K-1 and H_nj =
-      B_n,K-1-j + A_n,K-j, cg_n = flush(F_nK / den_n).
+      B_n,K-1-j + A_n,K-j = AB_n,K-j, cg_n = flush(F_nK / den_n).
 
-    W's row K - k is formed at node k from the columns k of A and k - 1 of B (on the stack), so
-    that the gains need none of the outputs F, A, B, each of which is written only if not null."""
+    W's row K - k is formed at node k from AB's column k (on the stack), so that the gains need
+    none of the outputs F, A, B, AB, each of which is written only if not null."""
     U, K, Nm = lay.U, lay.K, lay.Nm
     d = 1.0 / K
     tails = lay.tails is not None
@@ -254,7 +254,7 @@ def node_sweep_c(lay: ArraysLayout) -> ca.Function:
         + "    if (k == 0) {\n"
         f"      for (u = 0; u < {U}; ++u) {{\n        den[u] = 1.0 - xa[u] * dh;\n        sc[u] = dh / den[u];\n      }}\n"
         "    } else {\n"
-        + w_row(f"{K} - k", "(pb[u] + xa[u]) * sc[u]", "      ")
+        + w_row(f"{K} - k", "xs[u] * sc[u]", "      ")  # B_{k-1} + A_k, as the graph's H
         + "    }\n"
         f"    for (u = 0; u < {U}; ++u) pb[u] = xb[u];\n"
         "  }\n"
