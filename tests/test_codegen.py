@@ -187,6 +187,32 @@ def test_generated_c_matches_python(name, kernels, designs, builds):
 
 
 @needs_cc
+@pytest.mark.parametrize(
+    "file,kernels,grid",
+    [("paper", "continuum", (10, 7, 8)), ("lam14-delay1", "network", (12, 9, 10)), ("complex-spiral", "network", (11, 9, 6))],
+)
+def test_generated_c_matches_python_on_odd_grids(file, kernels, grid, tmp_path):
+    """Odd N, odd K, the other design files: the C within 1e-12 of Python on 50 random inputs, and
+    the kernel arrays of every field with real kernels are the toolkit's sweeps (fx_kl, fx_kk)."""
+    M, N, nodes = grid
+    d = load_design(ROOT / "designs" / f"{file}.toml")
+    design = d.replace(grid=dataclasses.replace(d.grid, M=M, N=N, actuator_nodes=nodes))
+    out = tmp_path / "gen"
+    codegen.generate(design, out, kernels=kernels)
+    codegen.build(out)
+    ctrl = codegen._controller(design, kernels)
+    text = (out / "controller_step.c").read_text()
+    real = sum(not law.complex_kernels for law in ctrl.laws.values())
+    assert text.count("/* fx_kl_") == text.count("/* fx_kk_") == real >= 1
+    ref, cfn = Bound(codegen.controller_function(design, kernels)), Bound(codegen.load(out))
+    rng = np.random.default_rng(M * N)
+    for _ in range(50):
+        args = random_inputs(design, ctrl, rng, 0.3, rng.uniform(-2, 2), tuple(rng.uniform(0, 1, 2)), 0.5)
+        errs = relative_errors(ref(args), cfn(args), cfn.fn.name_out())
+        assert max(errs.values()) <= TOL, errs
+
+
+@needs_cc
 @pytest.mark.parametrize("name,kernels", COMBOS)
 def test_loaded_library_has_the_python_signature(name, kernels, designs, builds):
     ref = codegen.controller_function(designs[name], kernels)
