@@ -22,7 +22,6 @@ from toolkit.design import load_design
 from toolkit.fourier import (
     angular_dft,
     angular_dft_columns,
-    angular_dft_rows_c,
     angular_idft,
     fft_scalars,
     real_dft_factors,
@@ -180,29 +179,28 @@ def test_column_transform_matches_the_factored_one(N, C):
 
 
 @needs_cc
-@pytest.mark.parametrize("N,C", [(8, 1), (29, 7), (50, 49)])
-def test_row_loop_fft_is_the_mapped_fft(N, C, tmp_path):
-    """angular_dft_rows_c (the straight-line FFT as one C loop over the rows, cmap.rows_map_c,
-    then cmap.transpose_c) compiled = angular_dft_columns of the transposed matrix (the map) bit
-    for bit, complex and real fields; a null (all-zero) imaginary part reads as zeros."""
-    rng = np.random.default_rng(N * C)
-    a, b = ca.MX.sym("a", C, N), ca.MX.sym("b", C, N)
-    H = N // 2 + 1
-    for tag, X, used in (("c", Cx(a, b), np.arange(N)), ("r", Cx(a), np.arange(H))):
-        ins = [p for p in (X.re, X.im) if p is not None]
-        mapped = ca.Function("m", ins, angular_dft_columns(X.T(), used).parts())
-        lib = _compiled(ca.Function(f"rows_{tag}", ins, angular_dft_rows_c(X, used).parts()), tmp_path)
-        text = (tmp_path / f"rows_{tag}.c").read_text()
-        assert "fx_rows_dft" in text and "fx_trans_" in text
-        for scale in (1.0, 1e-3, 1e4):
-            vals = [rng.standard_normal((C, N)) * scale for _ in ins]
-            for p, q in zip(lib(*vals), mapped(*vals)):
-                assert np.array_equal(np.asarray(p), np.asarray(q)) and np.any(np.asarray(p) != 0)
-    zero = ca.Function("z", [a], angular_dft_rows_c(Cx(a, ca.MX(C, N)), np.arange(N)).parts())
-    mapped = ca.Function("m", [a, b], angular_dft_columns(Cx(a, b).T(), np.arange(N)).parts())
-    vals = rng.standard_normal((C, N))
-    for p, q in zip(_compiled(zero, tmp_path)(vals), mapped(vals, np.zeros((C, N)))):
-        assert np.array_equal(np.asarray(p), np.asarray(q))
+@pytest.mark.parametrize("design,M,N", [("paper", 51, 50), ("paper", 10, 7), ("complex-spiral", 9, 8)])
+def test_row_loops_are_the_modal_phi(design, M, N, tmp_path):
+    """FieldLaw.modal_positions with C loops (phi and the rings' FFT in one loop over the rings,
+    cmap.rows_map_c reading the positions in place, a transpose, the projector's factors in one
+    loop over the modes) compiled = the plain graph (phi, the mapped FFT, the products) bit for
+    bit, both fields, positions from 1e-3 to 1e3 off the formation."""
+    d = load_design(ROOT / "designs" / f"{design}.toml")
+    d = d.replace(grid=dataclasses.replace(d.grid, M=M, N=N))
+    ctrl = Controller(d)
+    rng = np.random.default_rng(M * N)
+    for name, law in ctrl.laws.items():
+        parts = [ca.MX.sym(f"p{i}", M, N) for i in range(1 if law.real_field else 2)]
+        u = Cx(*parts)
+        plain = ca.Function("plain", parts, law.modal_positions(u).parts())
+        lib = _compiled(ca.Function(f"rows_{name}", parts, law.modal_positions(u, c_loops=True).parts()), tmp_path)
+        text = (tmp_path / f"rows_{name}.c").read_text()
+        assert "fx_rows_devdft" in text and "fx_trans_" in text and "fx_chain_" in text
+        form = law.formation
+        for scale in (1e-3, 1.0, 1e3):
+            vals = [p + scale * rng.standard_normal((M, N)) for p in (form.real, form.imag)[: len(parts)]]
+            for a, b in zip(lib(*vals), plain(*vals)):
+                assert np.array_equal(np.asarray(a), np.asarray(b)) and np.any(np.asarray(a) != 0)
 
 
 @needs_cc

@@ -31,14 +31,16 @@ _BINARY = {ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}
 _UNARY = {ca.OP_NEG: "-{0}", ca.OP_SQ: "{0} * {0}", ca.OP_TWICE: "{0} + {0}", ca.OP_ASSIGN: "{0}"}
 
 
-def _statements(fn: ca.Function, C: int) -> list[str]:
+def _statements(fn: ca.Function, C: int, windows: tuple) -> list[str]:
     """One C statement per SX instruction of fn, for vector r: work slot i is the local a<i>,
-    entry k of input i is x<i>[r + k C], of output j y<j>[r + k C]."""
+    entry k of input i is x<i>[first_i + r + k L_i] ((first_i, L_i) = windows[i]), of output j
+    y<j>[r + k C]."""
     out = []
     for k in range(fn.n_instructions()):
         op, i, o = fn.instruction_id(k), fn.instruction_input(k), fn.instruction_output(k)
         if op == ca.OP_INPUT:
-            out.append(f"a{o[0]} = x{i[0]}[r + {i[1] * C}];")
+            first, lead = windows[i[0]]
+            out.append(f"a{o[0]} = x{i[0]}[{first} + r + {i[1] * lead}];")
         elif op == ca.OP_OUTPUT:
             out.append(f"y{o[0]}[r + {o[1] * C}] = a{i[0]};")
         elif op == ca.OP_CONST:
@@ -61,33 +63,37 @@ _INDEPENDENT = (
 
 
 @cache
-def rows_map_c(fn: ca.Function, C: int) -> ca.Function:
+def rows_map_c(fn: ca.Function, C: int, windows: tuple | None = None) -> ca.Function:
     """fx_rows_<fn>_<C>(x0[C x n0], ...) -> (y0[C x m0], ...): fn (an SX Function of column
     vectors, + - * / and constants only) applied to the C rows of its inputs, each result a
-    row: `fn.map(C)` with the inputs and outputs transposed.  A null input reads as zeros;
-    every output must be used (a null output returns 1)."""
+    row: `fn.map(C)` with the inputs and outputs transposed.  windows: per input (first, L),
+    the input L x n_i and vector r its row first + r (default (0, C): all C rows).  A null input
+    reads as zeros; every output must be used (a null output returns 1)."""
+    windows = tuple(windows) if windows is not None else ((0, C),) * fn.n_in()
+    if len(windows) != fn.n_in() or any(first < 0 or first + C > lead for first, lead in windows):
+        raise ValueError(f"rows_map_c: windows {windows} do not fit {C} rows of {fn.n_in()} inputs")
     if not fn.is_a("SXFunction"):
         raise ValueError(f"rows_map_c maps SX Functions, not {fn.class_name()}")
     if any(fn.size2_in(i) != 1 or not fn.sparsity_in(i).is_dense() for i in range(fn.n_in())):
         raise ValueError("rows_map_c: every input must be a dense column")
     if any(fn.size2_out(j) != 1 or not fn.sparsity_out(j).is_dense() for j in range(fn.n_out())):
         raise ValueError("rows_map_c: every output must be a dense column")
-    widest = max(fn.nnz_in(i) for i in range(fn.n_in()))
+    widest = max(lead * fn.nnz_in(i) for i, (_, lead) in enumerate(windows))
     ins = [f"i{i}" for i in range(fn.n_in())]
     outs = [f"o{j}" for j in range(fn.n_out())]
     body = (
         "  casadi_int r;\n"
         + "".join(f"  casadi_real a{w};\n" for w in range(fn.sz_w()))
-        + f"  static const casadi_real zeros[{C * widest}] = {{0}};\n"
+        + f"  static const casadi_real zeros[{widest}] = {{0}};\n"
         + "".join(f"  const casadi_real *restrict x{i} = {n} ? {n} : zeros;\n" for i, n in enumerate(ins))
         + "".join(f"  casadi_real *restrict y{j} = {n};\n" for j, n in enumerate(outs))
         + "  if (" + " || ".join(f"!{n}" for n in outs) + ") return 1;\n"
         + _INDEPENDENT
         + f"  for (r = 0; r < {C}; ++r) {{\n"
-        + "".join(f"    {s}\n" for s in _statements(fn, C))
+        + "".join(f"    {s}\n" for s in _statements(fn, C, windows))
         + "  }\n  return 0;\n"
     )
-    sp_in = [ca.Sparsity.dense(C, fn.nnz_in(i)) for i in range(fn.n_in())]
+    sp_in = [ca.Sparsity.dense(lead, fn.nnz_in(i)) for i, (_, lead) in enumerate(windows)]
     sp_out = [ca.Sparsity.dense(C, fn.nnz_out(j)) for j in range(fn.n_out())]
     name = f"fx_rows_{fn.name()}_{C}_{tag(fn.name(), fn.n_instructions(), body)}"
     return ca.Function.jit(name, body, ins, outs, sp_in, sp_out, JIT_OPTS)

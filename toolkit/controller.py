@@ -142,10 +142,9 @@ class Controller:
         Phi, Phi_all, U = self._law_modes(name, u, th, law.gains(arrays, dhat), c_loops)
         out = {"Phi": Phi_all, "U": U, "arrays": arrays}
         if update:
-            phi = law.phi(u)
             th = self._used_columns(law, th)
             rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
-            phi_ln = law.modal_phi(phi, c_loops)
+            phi_ln = law.modal_positions(u, c_loops)
             if c_loops:  # h, P1 and tau in C loops only: nothing else reads h and P1
                 out.update(tau=law.tau_c(arrays, dhat, rows, law.predicted_pairs(arrays, phi_ln)), phi_ln=phi_ln)
             else:

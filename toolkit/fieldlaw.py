@@ -12,12 +12,12 @@ import numpy as np
 
 from .ckarrays import ArraysLayout, kernel_sweep_c, node_sweep_c
 from .ckernel import CReductions, Reductions
-from .cmap import product_chain_rows_c
+from .cmap import product_chain_rows_c, rows_map_c, transpose_c
 from .cupdate import update_tail_c
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
-from .fourier import angular_dft, angular_dft_columns, angular_dft_rows_c, half_spectrum
+from .fourier import angular_dft, angular_dft_columns, deviation_dft_function, half_spectrum
 from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes
 from .operators import (
@@ -396,22 +396,36 @@ class FieldLaw:
         """Phi_n = cg_n DFT_n(g) + history_n (1 x Nm), from `fixed_reductions`."""
         return angular_dft(g, self.used_modes) * gains["cg"].T() + history
 
-    def modal_phi(self, phi: Cx, c_loops: bool = False) -> Cx:
+    def modal_phi(self, phi: Cx) -> Cx:
         """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode, the rings'
         FFTs (Nm x (M - 2), the straight-line FFT of each ring mapped over the rings) times the
-        factors of S^T (`projector_factors`: data on the left, sparse constants on the right).
-        c_loops: the FFTs as one C loop over the rings (`fourier.angular_dft_rows_c`) and the
-        products as one over the modes (`cmap.product_chain_rows_c`), code generation only, bit
-        for bit these."""
-        if c_loops:
-            out = angular_dft_rows_c(phi, self.used_modes)
-            return out.map(lambda x: product_chain_rows_c(self.projector_factors, self.Nm)(x))
+        factors of S^T (`projector_factors`: data on the left, sparse constants on the right)."""
         # dense, so that a real field's zero Im of modes 0, N/2 does not send the products below
         # to the general kernel
         out = angular_dft_columns(phi.T(), self.used_modes).map(ca.densify)
         for factor in self.projector_factors:
             out = out.map(lambda x, f=factor: ca.mtimes(x, f))
         return out
+
+    def modal_positions(self, u: Cx, c_loops: bool = False) -> Cx:
+        """`modal_phi` of `phi(u)` from the positions u (M x N).  c_loops (code generation only, bit
+        for bit the plain graph): phi and the rings' FFTs in one C loop over the rings that gcc
+        vectorises (`fourier.deviation_dft_function` through `cmap.rows_map_c`, reading the interior rows of
+        u in place), a transpose, and the factors of S^T as one loop over the modes
+        (`cmap.product_chain_rows_c`)."""
+        if not c_loops:
+            return self.modal_phi(self.phi(u))
+        M = self.M
+        form, w = const(self.formation[1:-1, :]), const(self.weights[1:-1])
+        pos, ref, ws = ([p for p in (c.re, c.im) if p is not None] for c in (u, form, w))
+        used = tuple(int(n) for n in self.used_modes)
+        fn = deviation_dft_function(self.N, used, len(pos) == 2, len(ref) == 2, len(ws) == 2)
+        if any(p.shape != (M, self.N) for p in pos):
+            raise ValueError(f"positions must be {M} x {self.N}")
+        windows = ((1, M),) * len(pos) + ((0, M - 2),) * (len(ref) + len(ws))
+        rows = rows_map_c(fn, M - 2, windows)(*pos, *ref, *ws)
+        chain = product_chain_rows_c(self.projector_factors, self.Nm)
+        return Cx(*[chain(transpose_c(M - 2, self.Nm)(p)) for p in rows])
 
     def _e_gain(self, arrays: dict) -> tuple[Cx, Cx]:
         """E scaled by the series gain, and by gain * sigma: I x (K+1), masked."""

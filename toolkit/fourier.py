@@ -15,7 +15,6 @@ from functools import cache
 import casadi as ca
 import numpy as np
 
-from .cmap import rows_map_c, transpose_c
 from .cx import Cx
 from .network import to_angular_modes
 from .operators import dense_as_sparse
@@ -26,7 +25,7 @@ __all__ = [
     "real_dft_factors",
     "angular_dft",
     "angular_dft_columns",
-    "angular_dft_rows_c",
+    "deviation_dft_function",
     "angular_idft",
 ]
 
@@ -189,14 +188,19 @@ def angular_dft_columns(X: Cx, used: np.ndarray) -> Cx:
     return Cx(*fn(*[p for p in (X.re, X.im) if p is not None]))
 
 
-def angular_dft_rows_c(X: Cx, used: np.ndarray) -> Cx:
-    """`angular_dft_columns` of X^T for X (C x N, MX: the vectors as rows) -> Nm x C, as one C
-    loop over the rows that gcc vectorises (`cmap.rows_map_c`) and a transpose, for code
-    generation only: bit for bit the mapped straight-line FFT."""
-    C, N = X.re.shape
-    fn = _column_dft_function(N, tuple(int(n) for n in used), X.im is not None)
-    rows = rows_map_c(fn, C)(*[p for p in (X.re, X.im) if p is not None])  # C x Nm each
-    return Cx(*[transpose_c(C, len(used))(p) for p in rows])
+@cache
+def deviation_dft_function(N: int, used: tuple, complex_x: bool, complex_ref: bool, complex_w: bool = False) -> ca.Function:
+    """One ring's (x_re[, x_im], ref_re[, ref_im], w_re[, w_im]) -> the angular DFT (modes `used`,
+    re and im) of (x - ref) w, straight-line SX: the deviation from the formation weighted as in
+    `FieldLaw.phi`, and the FFT of `angular_dft_columns`, with the same operations as those two
+    (the generated code maps it over the rings, `cmap.rows_map_c`)."""
+    x_re, x_im = ca.SX.sym("x_re", N), ca.SX.sym("x_im", N) if complex_x else None
+    r_re, r_im = ca.SX.sym("ref_re", N), ca.SX.sym("ref_im", N) if complex_ref else None
+    w_re, w_im = ca.SX.sym("w_re"), ca.SX.sym("w_im") if complex_w else None
+    out = angular_dft(((Cx(x_re, x_im) - Cx(r_re, r_im)) * Cx(w_re, w_im)).T(), np.array(used))
+    ins = [p for p in (x_re, x_im, r_re, r_im, w_re, w_im) if p is not None]
+    name = f"devdft{N}_{'c' if complex_x else 'r'}{len(used)}"
+    return ca.Function(name, ins, [ca.densify(out.re).T, ca.densify(out.im).T])
 
 
 @cache
