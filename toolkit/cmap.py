@@ -62,6 +62,26 @@ _INDEPENDENT = (
 )
 
 
+def _loop_body(C: int, scalars: list[str], zeros: int, n_in: int, n_out: int, statements: list[str], null_out: str) -> str:
+    """The C body of one loop over C vectors (r): the scalars, input i as x<i> (a null input
+    reads as `zeros` zeros), output j as y<j>, the statements of vector r; a null output returns
+    null_out ("0": nothing to write; "1": an error)."""
+    ins = [f"i{i}" for i in range(n_in)]
+    outs = [f"o{j}" for j in range(n_out)]
+    return (
+        "  casadi_int r;\n"
+        + "".join(f"  casadi_real {v};\n" for v in scalars)
+        + f"  static const casadi_real zeros[{zeros}] = {{0}};\n"
+        + "".join(f"  const casadi_real *restrict x{i} = {n} ? {n} : zeros;\n" for i, n in enumerate(ins))
+        + "".join(f"  casadi_real *restrict y{j} = {n};\n" for j, n in enumerate(outs))
+        + "  if (" + " || ".join(f"!{n}" for n in outs) + f") return {null_out};\n"
+        + _INDEPENDENT
+        + f"  for (r = 0; r < {C}; ++r) {{\n"
+        + "".join(f"    {line}\n" for line in statements)
+        + "  }\n  return 0;\n"
+    )
+
+
 @cache
 def rows_map_c(fn: ca.Function, C: int, windows: tuple | None = None) -> ca.Function:
     """fx_rows_<fn>_<C>(x0[C x n0], ...) -> (y0[C x m0], ...): fn (an SX Function of column
@@ -79,20 +99,9 @@ def rows_map_c(fn: ca.Function, C: int, windows: tuple | None = None) -> ca.Func
     if any(fn.size2_out(j) != 1 or not fn.sparsity_out(j).is_dense() for j in range(fn.n_out())):
         raise ValueError("rows_map_c: every output must be a dense column")
     widest = max(lead * fn.nnz_in(i) for i, (_, lead) in enumerate(windows))
-    ins = [f"i{i}" for i in range(fn.n_in())]
-    outs = [f"o{j}" for j in range(fn.n_out())]
-    body = (
-        "  casadi_int r;\n"
-        + "".join(f"  casadi_real a{w};\n" for w in range(fn.sz_w()))
-        + f"  static const casadi_real zeros[{widest}] = {{0}};\n"
-        + "".join(f"  const casadi_real *restrict x{i} = {n} ? {n} : zeros;\n" for i, n in enumerate(ins))
-        + "".join(f"  casadi_real *restrict y{j} = {n};\n" for j, n in enumerate(outs))
-        + "  if (" + " || ".join(f"!{n}" for n in outs) + ") return 1;\n"
-        + _INDEPENDENT
-        + f"  for (r = 0; r < {C}; ++r) {{\n"
-        + "".join(f"    {s}\n" for s in _statements(fn, C, windows))
-        + "  }\n  return 0;\n"
-    )
+    scalars = [f"a{w}" for w in range(fn.sz_w())]
+    body = _loop_body(C, scalars, widest, fn.n_in(), fn.n_out(), _statements(fn, C, windows), "1")
+    ins, outs = [f"i{i}" for i in range(fn.n_in())], [f"o{j}" for j in range(fn.n_out())]
     sp_in = [ca.Sparsity.dense(lead, fn.nnz_in(i)) for i, (_, lead) in enumerate(windows)]
     sp_out = [ca.Sparsity.dense(C, fn.nnz_out(j)) for j in range(fn.n_out())]
     name = f"fx_rows_{fn.name()}_{C}_{tag(fn.name(), fn.n_instructions(), body)}"
@@ -127,7 +136,7 @@ def product_chain_rows_c(factors: tuple, R: int) -> ca.Function:
 def _product_chain(key: tuple, R: int) -> ca.Function:
     n0 = key[0][0]
     names = [f"a{k}" for k in range(n0)]
-    lines = [f"{v} = x[r + {k * R}];" for k, v in enumerate(names)]
+    lines = [f"{v} = x0[r + {k * R}];" for k, v in enumerate(names)]
     for stage, (rows, cols, colind, row, values) in enumerate(key):
         if rows != len(names):
             raise ValueError(f"product_chain_rows_c: factor {stage} has {rows} rows, its input {len(names)}")
@@ -136,19 +145,9 @@ def _product_chain(key: tuple, R: int) -> ca.Function:
             terms = [f"{names[row[p]]} * {float(values[p])!r}" for p in range(colind[j], colind[j + 1])]
             lines.append(f"{v} = " + "".join("(" for _ in terms) + "0.0" + "".join(f" + {t})" for t in terms) + ";")
         names = out
-    lines += [f"y[r + {j * R}] = {v};" for j, v in enumerate(names)]
-    decl = sorted({w for line in lines for w in re.findall(r"\b([ab][0-9_]+)\b", line.split("=")[0])})
-    body = (
-        "  casadi_int r;\n"
-        + "".join(f"  casadi_real {v};\n" for v in decl)
-        + f"  static const casadi_real zeros[{R * n0}] = {{0}};\n"
-        "  const casadi_real *restrict xx = x ? x : zeros;\n"
-        "  if (!y) return 0;\n"
-        + _INDEPENDENT
-        + f"  for (r = 0; r < {R}; ++r) {{\n"
-        + "".join(f"    {line.replace('x[r', 'xx[r')}\n" for line in lines)
-        + "  }\n  return 0;\n"
-    )
+    lines += [f"y0[r + {j * R}] = {v};" for j, v in enumerate(names)]
+    scalars = sorted({w for line in lines for w in re.findall(r"\b([ab][0-9_]+)\b", line.split("=")[0])})
+    body = _loop_body(R, scalars, R * n0, 1, 1, lines, "0")
     nL = key[-1][1]
     name = f"fx_chain_{n0}x{nL}_{R}_{tag(key)}"
-    return ca.Function.jit(name, body, ["x"], ["y"], [ca.Sparsity.dense(R, n0)], [ca.Sparsity.dense(R, nL)], JIT_OPTS)
+    return ca.Function.jit(name, body, ["i0"], ["o0"], [ca.Sparsity.dense(R, n0)], [ca.Sparsity.dense(R, nL)], JIT_OPTS)

@@ -168,11 +168,22 @@ class FieldLaw:
         return self.series.complex_valued
 
     @cached_property
+    def _classes(self) -> tuple[list[int], np.ndarray]:
+        """(the first mode of each distinct mu, the class of each mode)."""
+        _, first, index = np.unique(np.round(self.mu, 12), return_index=True, return_inverse=True)
+        return [int(n) for n in first], index
+
+    @property
     def angular_classes(self) -> tuple[np.ndarray, np.ndarray]:
         """(distinct mu values, index of each mode's value): mu_n = mu_{-n}, so every Dh-dependent
         array is computed once per |n| and copied."""
-        uniq, index = np.unique(np.round(self.mu, 12), return_inverse=True)
-        return self.mu[[int(np.flatnonzero(index == u)[0]) for u in range(len(uniq))]], index
+        first, index = self._classes
+        return self.mu[first], index
+
+    @property
+    def class_modes(self) -> list[int]:
+        """The first mode of each distinct mu (the row a class's arrays are computed for)."""
+        return self._classes[0]
 
     @cached_property
     def small_pairs(self) -> np.ndarray:
@@ -197,8 +208,7 @@ class FieldLaw:
             return self._kernel_arrays_c(dhat)
         ser, K = self.series, self.K
         d = 1.0 / K
-        mu_u, index = self.angular_classes
-        U = len(mu_u)
+        _, index = self.angular_classes
         e_sig, e_mu = self._exponentials(dhat)
         E_full = powers(e_sig, K)  # I x (K+1)
         mask = ca.sparsify(ca.DM(self.mode_mask))
@@ -213,8 +223,7 @@ class FieldLaw:
         Bu = ((p1 * coef) @ EK) * Cx(Fu[:, :K])
         t1, t2 = self.singular_tails
         if np.any(t1 != 0):
-            first = [int(np.flatnonzero(index == u)[0]) for u in range(U)]
-            t1u, t2u = t1[first], t2[first]
+            t1u, t2u = t1[self.class_modes], t2[self.class_modes]
             Au = add_to_first_column(Au, const(t1u) * (1.0 / dhat) - const(t2u) * (1.0 / (dhat * dhat * d)))
             Bu = add_to_first_column(Bu, const(t2u) * (1.0 / (dhat * dhat * d)))
         rows = index.tolist()  # mode n reads its class's row
@@ -255,8 +264,8 @@ class FieldLaw:
             return None
         if not np.array_equal(coef_rows, np.repeat(coef_rows[:1], coef_rows.shape[0], axis=0)):
             return None
-        mu_u, index = self.angular_classes
-        first = [int(np.flatnonzero(index == u)[0]) for u in range(len(mu_u))]
+        _, index = self.angular_classes
+        first = self.class_modes
         sp = ca.sparsify(ca.DM(self.mode_mask)).sparsity()
         flat = lambda a: tuple(float(v) for v in np.asarray(a, dtype=float).ravel(order="F"))
         return ArraysLayout(
@@ -280,10 +289,9 @@ class FieldLaw:
         e_sig = e_sig.re
         args = [dhat, e_sig, e_mu]
         if lay.small:
-            U = len(self.angular_classes[0])
             small = np.asarray(lay.small)
             z = ca.DM(np.asarray(lay.rate)[small]) * (dhat * d)
-            ez = flush_tiny(Cx(e_mu[(small % U).tolist()] * e_sig[(small // U).tolist()])).re
+            ez = flush_tiny(Cx(e_mu[(small % lay.U).tolist()] * e_sig[(small // lay.U).tolist()])).re
             g0, _, g1, _ = psi_function(False).map(len(small))(z.T, ez.T)
             args += [g0.T, g1.T]
         E, Ac, Bc, G1 = kernel_sweep_c(lay)(*args)
@@ -418,10 +426,10 @@ class FieldLaw:
         M = self.M
         form, w = const(self.formation[1:-1, :]), const(self.weights[1:-1])
         pos, ref, ws = ([p for p in (c.re, c.im) if p is not None] for c in (u, form, w))
-        used = tuple(int(n) for n in self.used_modes)
-        fn = deviation_dft_function(self.N, used, len(pos) == 2, len(ref) == 2, len(ws) == 2)
         if any(p.shape != (M, self.N) for p in pos):
             raise ValueError(f"positions must be {M} x {self.N}")
+        used = tuple(int(n) for n in self.used_modes)
+        fn = deviation_dft_function(self.N, used, len(pos) == 2, len(ref) == 2, len(ws) == 2)
         windows = ((1, M),) * len(pos) + ((0, M - 2),) * (len(ref) + len(ws))
         rows = rows_map_c(fn, M - 2, windows)(*pos, *ref, *ws)
         chain = product_chain_rows_c(self.projector_factors, self.Nm)
