@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolkit import codegen
+from toolkit import codegen, fieldlaw_c
 from toolkit.ckernel import CReductions, Reductions, straight_line
 from toolkit.cmap import product_chain_rows_c
 from toolkit.controller import Controller
@@ -328,7 +328,7 @@ def test_c_products_are_casadis_products(R, tmp_path):
     "design,kernels,M", [("complex-spiral", "network", 9), ("complex-spiral", "continuum", 9), ("paper", "network", 13)]
 )
 def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
-    """FieldLaw.tau_c (the convolution and the fused h / P1 / per-mode sums as C loops) compiled =
+    """fieldlaw_c.tau (the convolution and the fused h / P1 / per-mode sums as C loops) compiled =
     FieldLaw.tau of transformation and p1 (the plain graph) bit for bit, both fields, real and
     complex kernels (the continuum series of the complex design are complex); tau is not zero."""
     d = load_design(ROOT / "designs" / f"{design}.toml")
@@ -345,7 +345,7 @@ def test_update_tail_is_the_plain_update_law(design, kernels, M, tmp_path):
         h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred)
         plain = ca.Function("plain", [*syms, dhat], [law.tau(h, law.p1(arrays, phi_ln, rows[:, 0], predicted=pred))])
         pairs = law.predicted_pairs(arrays, phi_ln)
-        fused = _compiled(ca.Function(f"tail_{name}", [*syms, dhat], [law.tau_c(arrays, dhat, rows, pairs)]), tmp_path)
+        fused = _compiled(ca.Function(f"tail_{name}", [*syms, dhat], [fieldlaw_c.tau(law, arrays, dhat, rows, pairs)]), tmp_path)
         for _ in range(10):
             vals = [rng.standard_normal(s.shape) * 10.0 ** rng.uniform(-2, 2) for s in syms]
             dh = rng.uniform(d.delay.lower, d.delay.upper)

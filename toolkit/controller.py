@@ -31,6 +31,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from . import fieldlaw_c
 from .ckernel import CReductions, Reductions, straight_line
 from .cproducts import with_c_products
 from .cx import Cx
@@ -146,7 +147,7 @@ class Controller:
             rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
             phi_ln = law.modal_positions(u, c_loops)
             if c_loops:  # h, P1 and tau in C loops only: nothing else reads h and P1
-                out.update(tau=law.tau_c(arrays, dhat, rows, law.predicted_pairs(arrays, phi_ln)), phi_ln=phi_ln)
+                out.update(tau=fieldlaw_c.tau(law, arrays, dhat, rows, law.predicted_pairs(arrays, phi_ln)), phi_ln=phi_ln)
             else:
                 pred = law.predicted(arrays, phi_ln)
                 h = law.transformation(arrays, dhat, phi_ln, rows, predicted=pred)

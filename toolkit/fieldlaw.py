@@ -10,14 +10,13 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .ckarrays import ArraysLayout, kernel_sweep_c, node_sweep_c
-from .ckernel import CReductions, Reductions
-from .cmap import product_chain_rows_c, rows_map_c, transpose_c
-from .cupdate import update_tail_c
+from . import fieldlaw_c
+from .ckarrays import ArraysLayout
+from .ckernel import Reductions
 from .cx import Cx
 from .design import FieldSpec
 from .formation import network_formation
-from .fourier import angular_dft, angular_dft_columns, deviation_dft_function, half_spectrum
+from .fourier import angular_dft, angular_dft_columns, half_spectrum
 from .kernels import Kernels, KernelSeries, NetworkKernels
 from .network import Chain, angular_modes
 from .operators import (
@@ -36,7 +35,6 @@ from .operators import (
     sparse_const,
     tile,
 )
-from .series import psi_function
 
 __all__ = ["FieldLaw", "KERNEL_FAMILIES", "history_weights"]
 
@@ -200,21 +198,21 @@ class FieldLaw:
         exp(Dh sigma_l s_k) and exp(-Dh mu s_k) are powers of their first column (one exponential
         per mode, relative error below K eps); entries below tol for every Dh >= D_lo are dropped
         (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
-        c_loops: for real kernels, the same arrays from two C loops (`ckarrays`, code generation
-        only, bit for bit these), which also form the gains W and cg (key "gains", read by
+        c_loops: for real kernels, the same arrays from two C loops (`fieldlaw_c.kernel_arrays`,
+        code generation only, bit for bit these), which also form the gains W and cg (key "gains", read by
         `gains`) and the sum AB = A + [0 | B] of the convolution (`operators.convolve`).
         """
         if c_loops and self.arrays_layout is not None:
-            return self._kernel_arrays_c(dhat)
+            return fieldlaw_c.kernel_arrays(self, dhat)
         ser, K = self.series, self.K
         d = 1.0 / K
         _, index = self.angular_classes
-        e_sig, e_mu = self._exponentials(dhat)
+        e_sig, e_mu = self.exponentials(dhat)
         E_full = powers(e_sig, K)  # I x (K+1)
         mask = ca.sparsify(ca.DM(self.mode_mask))
         E = flush_tiny(E_full.map(lambda x: x * mask))  # terms below tol at every Dh >= D_lo dropped
         Fu = flush_tiny(powers(Cx(e_mu), K)).re  # U x (K+1)
-        rate, coef = self._rate_and_coef()
+        rate, coef = self.rate_and_coef()
         Z = rate * (dhat * d)  # U x I
         eZ = flush_tiny(outer(Cx(e_mu), e_sig.T()))  # e^Z, separable
         p0, p1 = psi_matrix(Z, eZ, self.small_pairs)
@@ -237,13 +235,13 @@ class FieldLaw:
         sig = self.series.sigma
         return Cx(ca.DM(np.real(sig)), ca.DM(np.imag(sig)) if self.complex_kernels else None)
 
-    def _exponentials(self, dhat) -> tuple[Cx, ca.MX]:
+    def exponentials(self, dhat) -> tuple[Cx, ca.MX]:
         """(exp(Dh Delta sigma_l), I x 1, and exp(-Dh Delta mu_u) of the classes, U x 1)."""
         d = 1.0 / self.K
         mu_u, _ = self.angular_classes
         return (self._sigma * (dhat * d)).exp(), ca.exp(-dhat * d * ca.DM(mu_u))
 
-    def _rate_and_coef(self) -> tuple[Cx, Cx]:
+    def rate_and_coef(self) -> tuple[Cx, Cx]:
         """(sigma_l - mu_u, U x I, and c_l Delta tiled to U x I) as the constants of `kernel_arrays`."""
         ser = self.series
         mu_u, _ = self.angular_classes
@@ -253,51 +251,9 @@ class FieldLaw:
 
     @cached_property
     def arrays_layout(self) -> ArraysLayout | None:
-        """The constants of the `ckarrays` loops, or None where it does not apply (complex
-        kernels, complex coefficients or tails: the graph computes those arrays)."""
-        if self.complex_kernels:
-            return None
-        rate, coef = self._rate_and_coef()
-        t1, t2 = self.singular_tails
-        coef_rows = np.asarray(coef.re)
-        if coef.im is not None or rate.im is not None or np.any(np.imag(t1) != 0) or np.any(np.imag(t2) != 0):
-            return None
-        if not np.array_equal(coef_rows, np.repeat(coef_rows[:1], coef_rows.shape[0], axis=0)):
-            return None
-        _, index = self.angular_classes
-        first = self.class_modes
-        sp = ca.sparsify(ca.DM(self.mode_mask)).sparsity()
-        flat = lambda a: tuple(float(v) for v in np.asarray(a, dtype=float).ravel(order="F"))
-        return ArraysLayout(
-            K=self.K,
-            index=tuple(int(i) for i in index),
-            rate=flat(rate.re),
-            small=tuple(int(f) for f in self.small_pairs),
-            coef=flat(coef_rows[0]),
-            colind=tuple(int(v) for v in sp.colind()),
-            row=tuple(int(v) for v in sp.row()),
-            gain=flat(np.real(self.series.gain)),
-            projector_t=flat(self.projector.T),
-            tails=(flat(np.real(t1[first])), flat(np.real(t2[first]))) if np.any(t1 != 0) else None,
-        )
-
-    def _kernel_arrays_c(self, dhat) -> dict:
-        """`kernel_arrays` for real kernels: the exponentials and the small pairs' psi values as in
-        the graph, the rest and the gains W, cg in the two loops of `ckarrays`."""
-        lay, d = self.arrays_layout, 1.0 / self.K
-        e_sig, e_mu = self._exponentials(dhat)
-        e_sig = e_sig.re
-        args = [dhat, e_sig, e_mu]
-        if lay.small:
-            small = np.asarray(lay.small)
-            z = ca.DM(np.asarray(lay.rate)[small]) * (dhat * d)
-            ez = flush_tiny(Cx(e_mu[(small % lay.U).tolist()] * e_sig[(small // lay.U).tolist()])).re
-            g0, _, g1, _ = psi_function(False).map(len(small))(z.T, ez.T)
-            args += [g0.T, g1.T]
-        E, Ac, Bc, G1 = kernel_sweep_c(lay)(*args)
-        F, A, B, AB, W, cg = node_sweep_c(lay)(dhat, e_mu, Ac, Bc)
-        gains = {"cg": Cx(cg), "W": Cx(W)}
-        return {"E": Cx(E), "F": F, "A": Cx(A), "B": Cx(B), "G1": Cx(G1), "AB": Cx(AB), "gains": gains}
+        """The constants of the `ckarrays` loops (`fieldlaw_c.arrays_layout`), or None where they do
+        not apply (complex kernels, complex coefficients or tails: the graph computes those arrays)."""
+        return fieldlaw_c.arrays_layout(self)
 
     def kernel_arrays_numpy(self, dhat: float) -> dict:
         """The same arrays as `kernel_arrays`, in plain numpy (an independent second path)."""
@@ -417,23 +373,10 @@ class FieldLaw:
 
     def modal_positions(self, u: Cx, c_loops: bool = False) -> Cx:
         """`modal_phi` of `phi(u)` from the positions u (M x N).  c_loops (code generation only, bit
-        for bit the plain graph): phi and the rings' FFTs in one C loop over the rings that gcc
-        vectorises (`fourier.deviation_dft_function` through `cmap.rows_map_c`, reading the interior rows of
-        u in place), a transpose, and the factors of S^T as one loop over the modes
-        (`cmap.product_chain_rows_c`)."""
-        if not c_loops:
-            return self.modal_phi(self.phi(u))
-        M = self.M
-        form, w = const(self.formation[1:-1, :]), const(self.weights[1:-1])
-        pos, ref, ws = ([p for p in (c.re, c.im) if p is not None] for c in (u, form, w))
-        if any(p.shape != (M, self.N) for p in pos):
-            raise ValueError(f"positions must be {M} x {self.N}")
-        used = tuple(int(n) for n in self.used_modes)
-        fn = deviation_dft_function(self.N, used, len(pos) == 2, len(ref) == 2, len(ws) == 2)
-        windows = ((1, M),) * len(pos) + ((0, M - 2),) * (len(ref) + len(ws))
-        rows = rows_map_c(fn, M - 2, windows)(*pos, *ref, *ws)
-        chain = product_chain_rows_c(self.projector_factors, self.Nm)
-        return Cx(*[chain(transpose_c(M - 2, self.Nm)(p)) for p in rows])
+        for bit the plain graph): phi, the rings' FFTs and the sine projector as vectorised C
+        loops (`fieldlaw_c.modal_positions`)."""
+        return fieldlaw_c.modal_positions(self, u) if c_loops else self.modal_phi(self.phi(u))
+
 
     def _e_gain(self, arrays: dict) -> tuple[Cx, Cx]:
         """E scaled by the series gain, and by gain * sigma: I x (K+1), masked."""
@@ -477,9 +420,9 @@ class FieldLaw:
             return (phidot_ln @ Eg) * F
         plain, weighted = predicted if predicted is not None else self.predicted(arrays, phi_ln)
         mu = const(self.mu) @ Cx(ca.DM.ones(1, self.K + 1))
-        return (weighted - mu * plain + outer(theta0, self._input_row(arrays))) * F
+        return (weighted - mu * plain + outer(theta0, self.input_row(arrays))) * F
 
-    def _input_row(self, arrays: dict) -> Cx:
+    def input_row(self, arrays: dict) -> Cx:
         """1 x (K+1): sum_l b_l g_l E_l(k), the weight of vartheta_n(0) in P1 (form A)."""
         ser = self.series
         return const(ser.input_gain * ser.gain).T() @ arrays["E"]
@@ -493,26 +436,11 @@ class FieldLaw:
         per_mode = _row_sums(h.re * ca.mtimes(p1.re, Mm))
         if h.im is not None and p1.im is not None:
             per_mode += _row_sums(h.im * ca.mtimes(p1.im, Mm))
-        return self._tau_of_modes(per_mode)
+        return self.tau_of_modes(per_mode)
 
-    def _tau_of_modes(self, per_mode):
+    def tau_of_modes(self, per_mode):
         """-4 pi sum_n multiplicity_n per_mode_n (equ-tau over all N modes)."""
         return -4.0 * np.pi * ca.mtimes(per_mode.T, ca.DM(self.multiplicity))
-
-    def tau_c(self, arrays: dict, dhat, theta_rows: Cx, pairs: Cx):
-        """`tau` of `transformation` and `p1` (form A) with h, P1 and the per-mode sums in one C
-        loop (`cupdate.update_tail_c`) and the convolution in another, for code generation only:
-        the same arithmetic in the same order as the plain graph (bit for bit, tests); pairs:
-        `predicted_pairs`."""
-        conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows, arrays.get("AB"))
-        ig = self._input_row(arrays)
-        parts = [theta_rows, conv, pairs]
-        if any(p.re is None or p.im is None for p in parts) or ig.re is None:
-            raise ValueError("the update law's C loop takes complex vartheta, convolution and predicted terms")
-        Mm = mass_matrix(self.K)
-        tail = update_tail_c(self.Nm, self.K, tuple(self.mu), tuple(Mm.ravel()), ig.im is not None)
-        args = [x for p in parts for x in (p.re, p.im)] + [arrays["F"], ig.re]
-        return self._tau_of_modes(tail(*args, *([ig.im] if ig.im is not None else []), dhat))
 
     def network_rate(self, u: Cx) -> Cx:
         """d_t phi on the interior rings from the network's central differences (equ-disu)."""
