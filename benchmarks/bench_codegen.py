@@ -171,6 +171,12 @@ def _sx_operations(f: ca.Function) -> int:
     return sum(f.instruction_id(k) not in skip for k in range(f.n_instructions()))
 
 
+def _floor_ops(c: dict) -> float:
+    """Multiply-add equivalents of a census: the products' multiply-adds and half the straight-line
+    SX operations (a multiply-add is one multiply and one add)."""
+    return c["macs"] + 0.5 * c["sx_ops"]
+
+
 def census(fn: ca.Function) -> dict:
     """Operation count of an MX Function: multiply-adds of every matrix product (nonzeros of the
     right factor times those of the matching columns of the left), grouped by shape; the
@@ -380,11 +386,16 @@ def main(argv=None) -> dict:
             res["mac_floor"][opt] = {
                 "ns_per_mac": ns,
                 **{f"{w}_us": res["census"][w]["macs"] * ns * 1e-3 for w in ("step", "law", "law_fixed")},
+                # every operation of the plain graph at that rate: the products' multiply-adds plus
+                # the straight-line SX operations, each at least half a multiply-add (one multiply
+                # or one add); divisions, exponentials and copies not counted
+                **{f"{w}_all_us": _floor_ops(res["census"][w]) * ns * 1e-3 for w in ("step", "law")},
             }
             f = res["mac_floor"][opt]
             print(
                 f"arithmetic floor {opt}: {ns:.3f} ns per multiply-add; the products alone need "
-                f"step {f['step_us']:.0f} us, law {f['law_us']:.1f} us"
+                f"step {f['step_us']:.0f} us, law {f['law_us']:.1f} us; with the straight-line SX "
+                f"step {f['step_all_us']:.0f} us, law {f['law_all_us']:.1f} us"
             )
 
         # ---- called from Python
@@ -592,7 +603,10 @@ def markdown(res: dict) -> str:
         *[
             f"| (arithmetic floor {opt}: {f['ns_per_mac']:.3f} ns per multiply-add, `benchmarks/mac_floor.c`; "
             + f"the products alone: step {res['census']['step']['macs'] / 1e6:.2f} M -> {f['step_us']:.0f} us, "
-            + f"law {res['census']['law']['macs'] / 1e6:.3f} M -> {f['law_us']:.1f} us) | | |"
+            + f"law {res['census']['law']['macs'] / 1e6:.3f} M -> {f['law_us']:.1f} us; with the "
+            + "straight-line SX operations at half a multiply-add each: step "
+            + f"{_floor_ops(res['census']['step']) / 1e6:.2f} M -> {f['step_all_us']:.0f} us, law "
+            + f"{_floor_ops(res['census']['law']) / 1e6:.3f} M -> {f['law_all_us']:.1f} us) | | |"
             for opt, f in res["mac_floor"].items()
         ],
         f"| >= {TARGETS['naive_ratio']:g}x faster than naive dense: C law (like for like: both compute U) "
