@@ -84,16 +84,21 @@ def variants(out: Path, fn: ca.Function, args, workdir: Path) -> tuple[dict, cod
     return us, b
 
 
-def run_bench(result: codegen.BuildResult, fn: ca.Function, args, workdir: Path) -> float:
-    """Microseconds per call reported by the generated bench program."""
+def run_bench(result: codegen.BuildResult, fn: ca.Function, args, workdir: Path, runs: int = 3) -> float:
+    """Microseconds per call reported by the generated bench program: the best of `runs` runs
+    (each the best of its own five batches), so that a busy neighbour on a shared machine for a
+    few seconds does not set the figure."""
     fn.generate_in(str(workdir / "in.txt"), [ca.DM(a) for a in args])
-    proc = subprocess.run(
-        [str(result.bench), str(workdir / "in.txt"), str(workdir / "out.txt")],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    return float(re.search(r"us_per_call ([0-9.eE+-]+)", proc.stdout).group(1))
+    times = []
+    for _ in range(runs):
+        proc = subprocess.run(
+            [str(result.bench), str(workdir / "in.txt"), str(workdir / "out.txt")],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        times.append(float(re.search(r"us_per_call ([0-9.eE+-]+)", proc.stdout).group(1)))
+    return min(times)
 
 
 # ---------------------------------------------------------------------------- naive (equ-disU)
@@ -531,7 +536,8 @@ def markdown(res: dict) -> str:
     lines = [
         f"Measured {res['date']} on {res['machine']}; {res['compiler']}; CasADi {res['casadi']}.",
         f"Design `{res['design']}` ({res['grid']}), {res['kernels']} kernels; "
-        + "`python benchmarks/bench_codegen.py --markdown docs/codegen.md`.",
+        + "`python benchmarks/bench_codegen.py --markdown docs/codegen.md`; every `bench` figure is the "
+        + "best of three runs, each the best of five calibrated batches.",
         "",
         "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 | -O3 -funroll-loops "
         + "| -O3 -march=native |",
