@@ -199,8 +199,9 @@ class FieldLaw:
         per mode, relative error below K eps); entries below tol for every Dh >= D_lo are dropped
         (`mode_mask`); psi0, psi1 are evaluated per distinct mu with e^z from those exponentials.
         c_loops: for real kernels, the same arrays from two C loops (`fieldlaw_c.kernel_arrays`,
-        code generation only, bit for bit these), which also form the gains W and cg (key "gains", read by
-        `gains`) and the sum AB = A + [0 | B] of the convolution (`operators.convolve`).
+        code generation only, bit for bit these), which also form the gains W and cg (key
+        "gains", read by `gains`) and the sum AB = A + [0 | B] of the convolution
+        (`operators.convolve`).
         """
         if c_loops and self.arrays_layout is not None:
             return fieldlaw_c.kernel_arrays(self, dhat)
@@ -376,7 +377,6 @@ class FieldLaw:
         for bit the plain graph): phi, the rings' FFTs and the sine projector as vectorised C
         loops (`fieldlaw_c.modal_positions`)."""
         return fieldlaw_c.modal_positions(self, u) if c_loops else self.modal_phi(self.phi(u))
-
 
     def _e_gain(self, arrays: dict) -> tuple[Cx, Cx]:
         """E scaled by the series gain, and by gain * sigma: I x (K+1), masked."""

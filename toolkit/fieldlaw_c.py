@@ -2,8 +2,9 @@
 (`ckarrays`), phi with the rings' FFTs and the sine projector (`cmap`), and the update law's
 convolution and tail (`cupdate`), wired to a `fieldlaw.FieldLaw`.  Each computes what its plain
 form in FieldLaw computes, with the same operations in the same order, so the generated C equals
-the plain CasADi graph bit for bit (tests/test_ckernel.py).  Data flow: FieldLaw -> here -> the
-loop generators; nothing here is read by the Python controller."""
+the plain CasADi graph bit for bit (tests/test_ckernel.py).  Data flow: FieldLaw and
+`Controller` (its `*_c` Functions) -> here -> the loop generators; the uncompiled Functions
+(`Controller.step_function`, ...) do not use it."""
 
 from __future__ import annotations
 
