@@ -50,8 +50,11 @@ from toolkit.network import angular_modes, from_angular_modes, theta_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"law_us": 5.0, "step_us": 50.0, "naive_ratio": 100.0}
-LEVELS = ("-O1", "-O2", "-O3", "-O3 -funroll-loops", "-O3 -march=native")  # strict flags plus these
-FAST = ("-O3 -funroll-loops", "-O3 -march=native", "-O3")  # for the laws; -O3 (the default) last
+# strict flags plus these; the last lets gcc contract a * b + c into FMA instructions, which
+# changes the last bits (the benchmark prints by how much)
+FMA = "-O3 -march=native -ffp-contract=fast"
+LEVELS = ("-O1", "-O2", "-O3", "-O3 -funroll-loops", "-O3 -march=native", FMA)
+FAST = ("-O3 -funroll-loops", "-O3 -march=native", FMA, "-O3")  # for the laws; -O3 (the default) last
 
 
 # ---------------------------------------------------------------------------- timing
@@ -82,6 +85,18 @@ def variants(out: Path, fn: ca.Function, args, workdir: Path) -> tuple[dict, cod
         b = codegen.build(out, opt=opt)
         us[opt] = run_bench(b, fn, args, workdir)
     return us, b
+
+
+def _largest_difference(out_file: Path, expected: list) -> float:
+    """The largest difference between the outputs a bench run wrote (generate_in format, every
+    output's entries in turn) and the Python ones, each relative to its output's largest magnitude."""
+    flat, worst, start = np.loadtxt(out_file), 0.0, 0
+    for e in expected:
+        got, start = flat[start : start + e.size], start + e.size
+        scale = np.max(np.abs(e)) if e.size else 0.0
+        if scale > 0:
+            worst = max(worst, float(np.max(np.abs(got - e)) / scale))
+    return worst
 
 
 def run_bench(result: codegen.BuildResult, fn: ca.Function, args, workdir: Path, runs: int = 3) -> float:
@@ -313,11 +328,13 @@ def main(argv=None) -> dict:
             f"generated C: {gen.c_bytes / 1e6:.2f} MB, {gen.c_lines} lines, work {8 * gen.work['sz_w'] / 1e3:.0f} kB"
         )
         res["levels"] = {}
+        expected = [np.asarray(o).ravel(order="F") for o in step_py.call([ca.DM(a) for a in args])]
         for opt in LEVELS:
             b = codegen.build(tmp / "step", opt=opt)
             us = run_bench(b, step_py, args, tmp)
-            res["levels"][opt] = {"compile_s": b.compile_seconds, "step_us": us}
-            print(f"  {opt}: compile {b.compile_seconds:6.2f} s, step {us:9.1f} us/call (bench)")
+            diff = _largest_difference(tmp / "out.txt", expected)
+            res["levels"][opt] = {"compile_s": b.compile_seconds, "step_us": us, "vs_python": diff}
+            print(f"  {opt}: compile {b.compile_seconds:6.2f} s, step {us:9.1f} us/call (bench), vs Python {diff:.2g}")
         step_c_us = res["levels"]["-O3"]["step_us"]
         codegen.build(tmp / "step", opt="-O3")  # the library loaded below: the default build
         step_c = codegen.load(tmp / "step")
@@ -379,7 +396,7 @@ def main(argv=None) -> dict:
 
         # ---- the arithmetic floor: the best multiply-add rate of a product (benchmarks/mac_floor.c)
         res["mac_floor"] = {}
-        for opt in ("-O3", "-O3 -march=native"):
+        for opt in ("-O3", "-O3 -march=native", FMA):
             exe = tmp / "mac_floor"
             subprocess.run(
                 [*cc, *codegen.STRICT_FLAGS, *opt.split(), str(ROOT / "benchmarks" / "mac_floor.c"), "-o", str(exe)],
@@ -539,26 +556,29 @@ def markdown(res: dict) -> str:
         + "`python benchmarks/bench_codegen.py --markdown docs/codegen.md`; every `bench` figure is the "
         + "best of three runs, each the best of five calibrated batches.",
         "",
-        "| generated | C size | lines | work (`sz_w`) | compile -O1 | -O2 | -O3 | -O3 -funroll-loops "
-        + "| -O3 -march=native |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| generated | C size | lines | work (`sz_w`) | compile " + " | ".join(levels) + " |",
+        "|---|---|---|---|" + "---|" * len(levels),
         f"| `controller_step` | {res['c_bytes'] / 1e6:.2f} MB | {res['c_lines']} | {8 * res['sz_w'] / 1e3:.0f} kB"
         + f" | {compile_cells} |",
-        f"| `control_law` | {law['c_bytes'] / 1e6:.2f} MB | | | | | {law['compile_s']:.2f} s | | |",
-        f"| `control_law_fixed` | {res['law_fixed']['c_bytes'] / 1e6:.2f} MB | | | | | "
-        + f"{res['law_fixed']['compile_s']:.2f} s | | |",
-        f"| `controller_gains` | {res['gains']['c_bytes'] / 1e6:.2f} MB | | | | | "
-        + f"{res['gains']['compile_s']:.2f} s | | |",
-        f"| `control_law_gains` | {res['law_gains']['c_bytes'] / 1e6:.2f} MB | | | | | "
-        + f"{res['law_gains']['compile_s']:.2f} s | | |",
+        *[
+            f"| `{name}` | {r['c_bytes'] / 1e6:.2f} MB | | | | | {r['compile_s']:.2f} s |" + " |" * (len(levels) - 3)
+            for name, r in (
+                ("control_law", law),
+                ("control_law_fixed", res["law_fixed"]),
+                ("controller_gains", res["gains"]),
+                ("control_law_gains", res["law_gains"]),
+            )
+        ],
         "",
         f"Largest constant array in the C: {res['largest_constant']['entries']} entries "
         + f"(max(M, N, K+1)^2 = {res['largest_constant']['bound']}; one gamma_(j,m,l) array of (equ-disU) "
         + f"would have {res['largest_constant']['gamma_jml']}).",
         "",
-        "| compiled C (`bench`), us per call | -O1 | -O2 | -O3 | -O3 -funroll-loops | -O3 -march=native |",
-        "|---|---|---|---|---|---|",
+        "| compiled C (`bench`), us per call | " + " | ".join(levels) + " |",
+        "|---|" + "---|" * len(levels),
         f"| full step | {step_cells} |",
+        "| full step: largest difference from Python on the example inputs (of each output's largest "
+        + "magnitude) | " + " | ".join(f"{lv[o]['vs_python']:.2g}" for o in levels) + " |",
         f"| control law alone | | | {_cells(law['variants'])} |",
         f"| control law, kernels fixed at Dh = {res['law_fixed']['dhat']:g} | | | "
         + f"{_cells(res['law_fixed']['variants'])} |",
@@ -629,7 +649,8 @@ def markdown(res: dict) -> str:
 
 
 def _cells(us: dict) -> str:
-    return " | ".join(f"{us[o]:.1f}" for o in ("-O3", "-O3 -funroll-loops", "-O3 -march=native"))
+    """The cells of the levels from -O3 on (the laws are not built at -O1, -O2)."""
+    return " | ".join(f"{us[o]:.1f}" for o in LEVELS[LEVELS.index("-O3") :])
 
 
 def _met(ok: bool) -> str:
