@@ -336,8 +336,18 @@ def main(argv=None) -> dict:
             res["levels"][opt] = {"compile_s": b.compile_seconds, "step_us": us, "vs_python": diff}
             print(f"  {opt}: compile {b.compile_seconds:6.2f} s, step {us:9.1f} us/call (bench), vs Python {diff:.2g}")
         step_c_us = res["levels"]["-O3"]["step_us"]
-        codegen.build(tmp / "step", opt="-O3")  # the library loaded below: the default build
+        b3 = codegen.build(tmp / "step", opt="-O3")  # the library loaded below: the default build
         step_c = codegen.load(tmp / "step")
+        # the time is the same for every input: 7 Dh across [D_lo, D_hi] and 5 random inputs
+        spread_rng = np.random.default_rng(7)
+        dhs = np.geomspace(design.delay.lower, design.delay.upper, 7)
+        at_dh = [run_bench(b3, step_py, [*args[:7], np.array([dh, dh]), args[8]], tmp) for dh in dhs]
+        at_random = [run_bench(b3, step_py, random_args(design, ctrl, spread_rng), tmp) for _ in range(5)]
+        res["spread"] = {"dhat": [float(v) for v in dhs], "us_dhat": at_dh, "us_random": at_random}
+        print(
+            f"  -O3 step at 7 Dh in [{dhs[0]:g}, {dhs[-1]:g}]: {min(at_dh):.1f}-{max(at_dh):.1f} us; "
+            f"5 random inputs: {min(at_random):.1f}-{max(at_random):.1f} us"
+        )
 
         lgen = codegen.generate(design, tmp / "law", opts.kernels, function="law")
         law_us, lb = variants(tmp / "law", law_py, args[:-1], tmp)
@@ -549,6 +559,7 @@ def markdown(res: dict) -> str:
     compile_cells = " | ".join(f"{lv[o]['compile_s']:.2f} s" for o in levels)
     step_cells = " | ".join(f"{lv[o]['step_us']:.1f}" for o in levels)
     step_us = lv["-O3"]["step_us"]
+    sp = res["spread"]
     ne, de = res["naive_vs_exact"], res["dense_exact_weights_vs_exact"]
     lines = [
         f"Measured {res['date']} on {res['machine']}; {res['compiler']}; CasADi {res['casadi']}.",
@@ -577,6 +588,11 @@ def markdown(res: dict) -> str:
         "| compiled C (`bench`), us per call | " + " | ".join(levels) + " |",
         "|---|" + "---|" * len(levels),
         f"| full step | {step_cells} |",
+        f"| full step, -O3, at 7 Dh log-spaced over [{sp['dhat'][0]:g}, {sp['dhat'][-1]:g}] "
+        + f"| | | {min(sp['us_dhat']):.1f}-{max(sp['us_dhat']):.1f} |" + " |" * (len(levels) - 3),
+        "| full step, -O3, on 5 random valid inputs (positions perturbed by up to 0.3 rms, histories of "
+        + "amplitude 1e-2..1e2, Dh uniform in its interval) "
+        + f"| | | {min(sp['us_random']):.1f}-{max(sp['us_random']):.1f} |" + " |" * (len(levels) - 3),
         "| full step: largest difference from Python on the example inputs (of each output's largest "
         + "magnitude) | " + " | ".join(f"{lv[o]['vs_python']:.2g}" for o in levels) + " |",
         f"| control law alone | | | {_cells(law['variants'])} |",
