@@ -27,7 +27,11 @@ import numpy as np
 from .cbody import JIT_OPTS, int_array, real_array, tag
 from .operators import TINY
 
-__all__ = ["ArraysLayout", "kernel_sweep_c", "node_sweep_c"]
+__all__ = ["STACK_DOUBLES_PER_CLASS", "ArraysLayout", "kernel_sweep_c", "node_sweep_c"]
+
+#: Local doubles per class of `node_sweep_c` (eight arrays, two more with the continuum's tails);
+#: `kernel_sweep_c` keeps four.
+STACK_DOUBLES_PER_CLASS = 10
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .ckarrays import STACK_DOUBLES_PER_CLASS
 from .controller import Controller
+from .cupdate import STACK_DOUBLES_PER_MODE
 from .design import Design
 
 __all__ = [
@@ -214,6 +216,15 @@ def controller_function(design: Design, kernels: str = "network", function: str 
     if function == "law_gains":
         return c.law_gains_function()
     return getattr(c, {"step": "step_function", "law": "law_function", "gains": "gain_function"}[function])
+
+
+def _stack_bytes(c: Controller) -> int:
+    """The largest local arrays of the toolkit's loops: the update tail's per mode, the node
+    sweep's per angular class, over the fields."""
+    per_field = (
+        max(STACK_DOUBLES_PER_MODE * law.Nm, STACK_DOUBLES_PER_CLASS * len(law.class_modes)) for law in c.laws.values()
+    )
+    return 8 * max(per_field)
 
 
 def _generated_function(design: Design, kernels: str, function: str) -> ca.Function:
@@ -453,8 +464,7 @@ def generate(
             opt=DEFAULT_OPT,
             c_bytes=len(c_text.encode()),
             c_loops=sorted(set(re.findall(r"/\* (fx_\w+):", c_text))),
-            # the toolkit loops' local arrays: 8 Nm doubles (update tail), 10 U (node sweep)
-            stack_bytes=8 * max(8 * design.grid.N, 10 * (design.grid.N // 2 + 1)),
+            stack_bytes=_stack_bytes(c),
             # the straight-line loops' scalars (cmap.rows_map_c: one per SX work slot)
             scalar_bytes=8 * (1 + max((int(v) for v in re.findall(r"casadi_real a(\d+);", c_text)), default=-1)),
             inputs=io(False, fn.name_in()),

@@ -17,7 +17,11 @@ import numpy as np
 
 from .cbody import JIT_OPTS, real_array, tag
 
-__all__ = ["convolution_rows_c", "update_tail_c"]
+__all__ = ["STACK_DOUBLES_PER_MODE", "convolution_rows_c", "update_tail_c"]
+
+#: Local doubles per mode (row) of `update_tail_c`: three columns of P1, re and im, and the two
+#: running sums; the largest stack use of this module's loops.
+STACK_DOUBLES_PER_MODE = 8
 
 @cache
 def convolution_rows_c(R: int, K: int) -> ca.Function:
