@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import click
 
+from .certify import certify
 from .check import check
 from .codegen import codegen
 from .gains import gains
@@ -22,5 +23,5 @@ def main():
     """Delay-adaptive PDE-backstepping control of 3-D multi-agent formations."""
 
 
-for _command in (check, gains, simulate, codegen):
+for _command in (certify, check, gains, simulate, codegen):
     main.add_command(_command)
