@@ -18,7 +18,9 @@ import casadi as ca
 from ..codegen.key import toolkit_version
 from ..model.design import Design
 from .code_section import codegen_section
+from .loop_section import sampled_loop_section
 from .proof_sections import conditioning_section, gains_section
+from .roa_section import roa_section
 from .section import CertifySettings, Section, plain, run_section
 from .sim_sections import simulations_section
 
@@ -32,7 +34,9 @@ SCHEMA_VERSION = 1
 SECTIONS: tuple[tuple[str, Callable, bool], ...] = (
     ("conditioning", conditioning_section, True),
     ("gains", gains_section, False),
+    ("sampled_loop", sampled_loop_section, True),
     ("simulations", simulations_section, True),
+    ("roa", roa_section, True),
 )
 
 

@@ -2,13 +2,13 @@
 compiled controller) with the delay known, with the estimate fixed at Dh(0), and adaptive under
 each update law.  The adaptive run under the design's own law, from the design's own initial
 condition, is the verdict's run: it must regulate (no divergence, L2 error(t_end) <= 1e-6 of
-error(0))."""
+error(0)).  The other law's run is reported beside it (docs/adaptation.md compares them)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..model.design import Design
+from ..model.design import LAWS, Design
 from ..sim.loop import simulate
 from ..sim.options import SimulationOptions
 from ..sim.result import SimulationResult
@@ -49,7 +49,8 @@ def _runs(design: Design) -> dict[str, SimulationOptions]:
     runs = {"known_delay": SimulationOptions(adapt=False, dhat=dl.true)}
     if dl.initial_estimate != dl.true:
         runs["fixed_dhat0"] = SimulationOptions(adapt=False, dhat=dl.initial_estimate)
-    runs["adaptive"] = SimulationOptions()
+    for law in LAWS:
+        runs[f"adaptive_{law}"] = SimulationOptions(law=law)
     return runs
 
 
@@ -88,7 +89,9 @@ def simulations_section(design: Design, settings: CertifySettings, context: dict
     results = {name: simulate(design, opts) for name, opts in _runs(design).items()}
     data = {name: run_summary(r) for name, r in results.items()}
     context["runs"] = results
-    ad = data["adaptive"]
+    verdict_run = f"adaptive_{design.adaptation.law}"
+    data["verdict_run"] = verdict_run
+    ad = data[verdict_run]
     reasons = ()
     if not ad["regulates"]:
         why = (
@@ -97,7 +100,8 @@ def simulations_section(design: Design, settings: CertifySettings, context: dict
             else f"its error fell only to {ad['error_ratio']:.3g} of the initial one by t = {ad['t_end']:.3g} s "
             f"(needed: {REGULATION_RATIO:g})"
         )
-        reasons = (f"the adaptive loop from the design's own initial condition does not regulate: {why}",)
+        reasons = (f"the adaptive loop ({design.adaptation.law} law) from the design's own initial condition does not "
+                   f"regulate: {why}",)
     notes = []
     kd = data["known_delay"]
     if not kd["regulates"]:

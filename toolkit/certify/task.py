@@ -19,7 +19,7 @@ from .sweep import Member
 __all__ = ["THUMBNAILS", "certify_task", "directory_name", "error_row", "resumable_row", "row_of"]
 
 #: The figures the index shows beside each design, in this order, where they exist.
-THUMBNAILS = ("simulations_error.png", "sampled_loop_map.png")
+THUMBNAILS = ("simulations_error.png", "robustness_map.png")
 
 
 def directory_name(name: str) -> str:
