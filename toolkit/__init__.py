@@ -5,7 +5,8 @@ The public entry points, in the order data flows through them (docs/architecture
     design = toolkit.load_design("designs/paper.toml")        # frozen, validated (model)
     report = toolkit.check_design(design)                     # conditioning (proof)
     kern = toolkit.NetworkKernels(design.u.lam_prime, 51, 50, beta=design.u.target.beta)
-    ctrl = toolkit.Controller(design)                         # control law + update law (control)
+    w = toolkit.normalizer_weights(design)                    # b1, b2 of the normalised law (proof)
+    ctrl = toolkit.Controller(design, weights=w)              # control law + update law (control)
     run = toolkit.simulate(design)                            # the closed loop (sim)
     toolkit.generate(design, "out/")                          # C of the controller step (codegen)
 
@@ -13,7 +14,7 @@ Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.e
 """
 
 from .codegen import BuildResult, GenerateResult, build, compiled_controller, generate, load
-from .control import FUNCTIONS, Controller, FieldEvaluation, StepOutput
+from .control import FUNCTIONS, Controller, FieldEvaluation, NormalizerWeights, StepOutput
 from .exceptions import (
     CodegenError,
     CompilerNotFound,
@@ -29,7 +30,7 @@ from .exceptions import (
 )
 from .kernels import Kernels, NetworkKernels
 from .model import Design, load_design, parse_design
-from .proof import CheckReport, GainsReport, check_design, gains_report
+from .proof import CheckReport, GainsReport, check_design, gains_report, normalizer_weights
 from .sim import SimulationOptions, SimulationResult, run_scenario, simulate
 
 __all__ = [
@@ -40,6 +41,8 @@ __all__ = [
     "CheckReport",
     "gains_report",
     "GainsReport",
+    "normalizer_weights",
+    "NormalizerWeights",
     "Kernels",
     "NetworkKernels",
     "Controller",

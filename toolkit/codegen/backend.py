@@ -44,14 +44,20 @@ class CBackend(GraphBackend):
             return fieldloops.kernel_arrays(law, dhat)
         return super().kernel_arrays(law, dhat)
 
-    def modal_positions(self, law: FieldLaw, u: Cx) -> Cx:
-        """phi, the rings' FFTs and the sine projector as vectorised C loops (`fieldloops`)."""
-        return fieldloops.modal_positions(law, u)
+    def ring_modes(self, law: FieldLaw, u: Cx) -> Cx:
+        """phi and the rings' FFTs as a vectorised C loop (`fieldloops.ring_modes`)."""
+        return fieldloops.ring_modes(law, u)
 
-    def update_law(self, law: FieldLaw, arrays: dict, dhat, rows: Cx, phi_ln: Cx) -> dict:
-        """{"tau": tau}: h, P1 and tau's per-mode sums in one C loop (nothing else reads h, P1)."""
+    def sine_coefficients(self, law: FieldLaw, rings: Cx) -> Cx:
+        """The sine projector as a C loop over the modes (`fieldloops.sine_coefficients`)."""
+        return fieldloops.sine_coefficients(law, rings)
+
+    def update_law(self, law: FieldLaw, arrays: dict, dhat, rows: Cx, phi_ln: Cx, functional: str | None = None) -> dict:
+        """{"tau": tau}: h, P1 and tau's per-mode sums in one C loop (nothing else reads h, P1),
+        with a functional also h(0), P1(0) and the sums of h the functional needs
+        (`fieldloops.update_tail`)."""
         pairs = _update.predicted_pairs(law, arrays, phi_ln)
-        return {"tau": fieldloops.tau(law, arrays, dhat, rows, pairs)}
+        return fieldloops.update_tail(law, arrays, dhat, rows, pairs, functional)
 
     def finish(self, ins: list, outs: list) -> list:
         """Every product with a dense left factor as a C loop (`cproducts.with_c_products`)."""

@@ -25,7 +25,7 @@ from .cmap import product_chain_rows_c, rows_map_c, transpose_c
 from .creductions import CReductions
 from .cupdate import update_tail_c
 
-__all__ = ["arrays_layout", "kernel_arrays", "modal_positions", "tau"]
+__all__ = ["arrays_layout", "kernel_arrays", "modal_positions", "ring_modes", "sine_coefficients", "tau", "update_tail"]
 
 
 @cache
@@ -80,10 +80,15 @@ def kernel_arrays(law: FieldLaw, dhat) -> dict:
 
 
 def modal_positions(law: FieldLaw, u: Cx) -> Cx:
-    """`toolkit.control.update.modal_phi` of phi from the positions u (M x N): phi and the rings' FFTs in one C
-    loop over the rings that gcc vectorises (`fourier.deviation_dft_function` through
-    `cmap.rows_map_c`, reading the interior rows of u in place), a transpose, and the factors of
-    S^T as one loop over the modes (`cmap.product_chain_rows_c`)."""
+    """`toolkit.control.update.modal_phi` of phi from the positions u (M x N): `sine_coefficients`
+    of `ring_modes`."""
+    return sine_coefficients(law, ring_modes(law, u))
+
+
+def ring_modes(law: FieldLaw, u: Cx) -> Cx:
+    """`toolkit.control.update.ring_modes` of phi from the positions u (M x N): phi and the rings'
+    FFTs in one C loop over the rings that gcc vectorises (`fourier.deviation_dft_function`
+    through `cmap.rows_map_c`, reading the interior rows of u in place), and a transpose."""
     M = law.M
     form, w = const(law.formation[1:-1, :]), const(law.weights[1:-1])
     pos, ref, ws = ([p for p in (c.re, c.im) if p is not None] for c in (u, form, w))
@@ -93,20 +98,44 @@ def modal_positions(law: FieldLaw, u: Cx) -> Cx:
     fn = deviation_dft_function(law.N, used, len(pos) == 2, len(ref) == 2, len(ws) == 2)
     windows = ((1, M),) * len(pos) + ((0, M - 2),) * (len(ref) + len(ws))
     rows = rows_map_c(fn, M - 2, windows)(*pos, *ref, *ws)
+    return Cx(*[transpose_c(M - 2, law.Nm)(p) for p in rows])
+
+
+def sine_coefficients(law: FieldLaw, rings: Cx) -> Cx:
+    """`toolkit.control.update.sine_coefficients`: the factors of S^T as one loop over the modes
+    (`cmap.product_chain_rows_c`)."""
     chain = product_chain_rows_c(law.projector_factors, law.Nm)
-    return Cx(*[chain(transpose_c(M - 2, law.Nm)(p)) for p in rows])
+    return rings.map(chain)
 
 
 def tau(law: FieldLaw, arrays: dict, dhat, theta_rows: Cx, pairs: Cx):
     """`toolkit.control.update.tau` of `transformation` and `p1` (form A) (equ-tau), with h, P1 and the per-mode
     sums in one C loop (`cupdate.update_tail_c`) and the convolution in another; pairs:
     `toolkit.control.update.predicted_pairs`, theta_rows: vartheta_n(tau_k), Nm x (K+1)."""
+    return update_tail(law, arrays, dhat, theta_rows, pairs)["tau"]
+
+
+def update_tail(law: FieldLaw, arrays: dict, dhat, theta_rows: Cx, pairs: Cx, functional: str | None = None) -> dict:
+    """{"tau": `tau`} and, with a functional ("L2" or "H2"), what `GraphBackend.update_law` adds:
+    h(0) and P1(0) per mode (column 0 of `transformation` and `p1`, the same operations) and the
+    per-mode sums of `functional.graph_sums`, which the tail loop forms beside tau's."""
     conv = convolve(arrays["A"], arrays["B"], theta_rows, CReductions.convolve_rows, arrays.get("AB"))
     ig = input_row(law, arrays)
     parts = [theta_rows, conv, pairs]
     if any(p.re is None or p.im is None for p in parts) or ig.re is None:
         raise ValueError("the update law's C loop takes complex vartheta, convolution and predicted terms")
     Mm = mass_matrix(law.K)
-    tail = update_tail_c(law.Nm, law.K, tuple(law.mu), tuple(Mm.ravel()), ig.im is not None)
+    tail = update_tail_c(law.Nm, law.K, tuple(law.mu), tuple(Mm.ravel()), ig.im is not None, functional)
     args = [x for p in parts for x in (p.re, p.im)] + [arrays["F"], ig.re]
-    return tau_of_modes(law, tail(*args, *([ig.im] if ig.im is not None else []), dhat))
+    res = tail(*args, *([ig.im] if ig.im is not None else []), dhat)
+    if functional is None:
+        return {"tau": tau_of_modes(law, res)}
+    F0 = Cx(arrays["F"][:, 0])
+    mu = ca.DM(law.mu)
+    plain, weighted = pairs[:, 0], pairs[:, 1]
+    out = {"tau": tau_of_modes(law, res[0]), "hMh": res[1]}
+    out["h0"] = (theta_rows[:, 0] - conv[:, 0] * dhat) - plain * F0
+    out["p1_0"] = ((weighted - plain.map(lambda p: mu * p)) + theta_rows[:, 0] * ig[:, 0]) * F0
+    if functional == "H2":
+        out.update(h_s=res[2], lap_h=res[3], h_ss=res[4])
+    return out

@@ -12,9 +12,10 @@ from ..control.backend import GRAPH
 from ..control.controller import FUNCTIONS, Controller
 from ..exceptions import CodegenError
 from ..model.design import Design
+from ..proof.normalizer import normalizer_weights
 from .backend import C
 from .ckarrays import STACK_DOUBLES_PER_CLASS
-from .cupdate import STACK_DOUBLES_PER_MODE
+from .cupdate import EXTRA_STACK_DOUBLES, STACK_DOUBLES_PER_MODE
 
 __all__ = [
     "FUNCTIONS",
@@ -49,6 +50,8 @@ _IO_DOC = {
     "Phi_z_im": "the same, imaginary part",
     "tau": "update-law drive [tau_u, tau_z] (equ-tau)",
     "dhat_next": "estimates after one projected update step, clipped to [D_lo, D_hi] (equ-law1)-(equ-law2)",
+    "V": "the Lyapunov functional [V_u, V_z] the normalised law divides by (docs/adaptation.md)",
+    "normaliser": "1 + N of each estimate: the update law's drive divided by it (N = V/Dh or V)",
 }
 _GAIN_DOC = {
     "G1w": "ring-sum gain of {f} per ring (zero on the leader rings): Phi_n takes cg_n DFT_n of "
@@ -72,12 +75,14 @@ _CONTROLLERS: dict = {}
 
 
 def controller(design: Design, kernels: str) -> Controller:
-    """One Controller per (design digest, kernel family), the last eight kept."""
+    """One Controller per (design digest, kernel family), the last eight kept; under the normalised
+    law with the weights b1, b2 of the proof's gains optimum (`toolkit.proof.normalizer_weights`)."""
     key = (design.digest(), kernels)
     if key not in _CONTROLLERS:
         if len(_CONTROLLERS) >= 8:
             _CONTROLLERS.pop(next(iter(_CONTROLLERS)))
-        _CONTROLLERS[key] = Controller(design, kernels=kernels)
+        weights = normalizer_weights(design) if design.adaptation.law == "normalized" else None
+        _CONTROLLERS[key] = Controller(design, kernels=kernels, weights=weights)
     return _CONTROLLERS[key]
 
 
@@ -86,6 +91,10 @@ def summary(function: str, design: Design) -> str:
     if function == "law_fixed":
         dh = design.delay.initial_estimate
         return f"control law for a known delay, its kernels fixed at Dh = {dh:g} (delay.initial_estimate)"
+    if function == "step" and design.adaptation.law == "normalized":
+        ad = design.adaptation
+        return (f"controller step (control law and the normalised update law: tau / (1 + N), N = {ad.scaling} of the "
+                f"{ad.functional} Lyapunov functional)")
     return {
         "step": "controller step (control law and update law)",
         "law": "control law",
@@ -111,11 +120,12 @@ def controller_function(design: Design, kernels: str = "network", function: str 
 
 
 def stack_bytes(c: Controller) -> int:
-    """The largest local arrays of the toolkit's loops: the update tail's per mode, the node
-    sweep's per angular class, over the fields."""
-    per_field = (
-        max(STACK_DOUBLES_PER_MODE * law.Nm, STACK_DOUBLES_PER_CLASS * len(law.class_modes)) for law in c.laws.values()
-    )
+    """The largest local arrays of the toolkit's loops: the update tail's per mode (with the
+    functional's sums under the normalised law), the node sweep's per angular class, over the
+    fields."""
+    ad = c.design.adaptation
+    tail = STACK_DOUBLES_PER_MODE + EXTRA_STACK_DOUBLES[ad.functional if ad.law == "normalized" else None]
+    per_field = (max(tail * law.Nm, STACK_DOUBLES_PER_CLASS * len(law.class_modes)) for law in c.laws.values())
     return 8 * max(per_field)
 
 

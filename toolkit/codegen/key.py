@@ -13,6 +13,7 @@ from pathlib import Path
 import casadi as ca
 
 from ..model.design import Design
+from ..proof.normalizer import normalizer_weights
 from .functions import function_name
 
 __all__ = ["FORMAT", "TEMPLATES", "codegen_key", "source_files", "toolkit_version"]
@@ -73,7 +74,9 @@ def _digest_files(paths) -> str:
 
 
 def codegen_key(design: Design, kernels: str = "network", function: str = "step") -> dict:
-    """What the generated C depends on, and its SHA-256 (`key`)."""
+    """What the generated C depends on, and its SHA-256 (`key`): with the normalised law's step,
+    also its weights b1, b2 (they derive from the design and the proof's source, which
+    `source_files` reaches through toolkit.codegen.functions; their values are in the key too)."""
     parts = {
         "format": FORMAT,
         "function": function_name(function),
@@ -85,5 +88,7 @@ def codegen_key(design: Design, kernels: str = "network", function: str = "step"
         "template_digest": _digest_files(sorted(TEMPLATES.glob("*.j2"))),
         "casadi_version": ca.__version__,
     }
+    if function == "step" and design.adaptation.law == "normalized":
+        parts["weights"] = normalizer_weights(design).to_dict()
     parts["key"] = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
     return parts

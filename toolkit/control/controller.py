@@ -10,7 +10,9 @@ in toolkit.control.evaluate.  Per angular mode n (SPEC sections 5, 6):
     h_n(s) = vartheta_n(s) - Dh int_0^s p_n(s, tau) vartheta_n dtau - int_0^1 gamma_n(s, tau) phi_n dtau,
     P1_n(s) = -d_tau gamma_n(s, 1) vartheta_n(0) + (1/Dh) int_0^1 d_s gamma_n(s, tau) phi_n dtau,
     tau(t) = -4 pi sum_n int_0^1 (1 + s) Re(conj(h_n) P1_n) ds,
-    Dh'    = rho Proj_[D_lo, D_hi]{tau}.
+    Dh'    = rho Proj_[D_lo, D_hi]{tau}                (adaptation.law = "paper", as printed),
+    Dh'    = rho Proj_[D_lo, D_hi]{tau / (1 + N)}      ("normalized"; N from the Lyapunov
+             functional V1, toolkit.control.functional; docs/adaptation.md).
 
 Discretisation (docs/controller.md):
 * phi lives on the agent grid; int gamma phi dtau is the trapezoid rule on the rings, which in
@@ -28,64 +30,57 @@ Discretisation (docs/controller.md):
 
 from __future__ import annotations
 
-from functools import cached_property
-
 import casadi as ca
 import numpy as np
 
 from ..model.design import Design
 from ..model.network import theta_grid, to_angular_modes
 from ..numerics.cx import Cx
-from . import law as _law
 from . import update as _update
 from .backend import GRAPH, GraphBackend
-from .evaluate import FieldEvaluation, StepOutput, check_finite, field_function
+from .evaluate import PIECES, FieldEvaluation, StepOutput, check_finite, field_function, step_output
 from .field import KERNEL_FAMILIES, FieldLaw
-from .fieldgraph import field_outputs, law_modes
+from .fieldgraph import field_outputs
+from .functional import NormalizerWeights, combine
+from .variants import FUNCTIONS, LAW_INPUTS, LAW_OUTPUTS, GainVariants
 
-__all__ = ["FUNCTIONS", "KERNEL_FAMILIES", "Controller"]
+__all__ = ["FUNCTIONS", "KERNEL_FAMILIES", "STEP_OUTPUTS", "Controller"]
 
-#: The controller's variants, by key: the full step (control law and projected update law), the
-#: control law alone (kernels recomputed from Dh), the law's gains at Dh, the law from those
-#: gains, and the law with its gains fixed at one Dh.  Values: the Functions' names.
-FUNCTIONS = {
-    "step": "controller_step",
-    "law": "control_law",
-    "gains": "controller_gains",
-    "law_gains": "control_law_gains",
-    "law_fixed": "control_law_fixed",
-}
-
-#: Inputs (without dhat) and outputs of every control-law Function.
-LAW_INPUTS = ["x", "y", "z", "vt_u_re", "vt_u_im", "vt_z_re", "vt_z_im"]
-LAW_OUTPUTS = ["U_u_re", "U_u_im", "U_z", "Phi_u_re", "Phi_u_im", "Phi_z_re", "Phi_z_im"]
 STEP_INPUTS = [*LAW_INPUTS, "dhat", "Ts"]
+#: The step's outputs; the normalised law adds `LYAPUNOV_OUTPUTS`.
 STEP_OUTPUTS = [*LAW_OUTPUTS, "tau", "dhat_next"]
+LYAPUNOV_OUTPUTS = ["V", "normaliser"]
 
 
-class Controller:
+class Controller(GainVariants):
     """The delay-adaptive controller for both fields of a design, as CasADi Functions.
 
     Parameters
     ----------
     design : Design
-        The validated design (toolkit.model.design).
+        The validated design (toolkit.model.design); its [adaptation] table chooses the update
+        law (docs/adaptation.md).
     kernels : {"network", "continuum"}
         The kernel family: network-exact (the default for the agent network) or continuum.
+    weights : NormalizerWeights, optional
+        b1, b2 of the Lyapunov functional, needed by the normalised law's step
+        (`toolkit.proof.normalizer_weights(design)` computes them from the design).
 
     Examples
     --------
     >>> import toolkit
-    >>> ctrl = toolkit.Controller(toolkit.load_design("designs/complex-spiral.toml"))
-    >>> ctrl.function("step").name()
-    'controller_step'
+    >>> d = toolkit.load_design("designs/complex-spiral.toml")
+    >>> ctrl = toolkit.Controller(d, weights=toolkit.normalizer_weights(d))
+    >>> ctrl.function("step").name_out()[-2:]
+    ['V', 'normaliser']
     """
 
-    def __init__(self, design: Design, kernels: str = "network"):
+    def __init__(self, design: Design, kernels: str = "network", weights: NormalizerWeights | None = None):
         if kernels not in KERNEL_FAMILIES:
             raise ValueError(f"kernels must be one of {KERNEL_FAMILIES}, got {kernels!r}")
         self.design = design
         self.family = kernels
+        self.weights = weights
         g = design.grid
         self.K = g.actuator_nodes - 1
         self.laws = {
@@ -142,7 +137,9 @@ class Controller:
             Named `FUNCTIONS[kind]`.  Inputs and outputs (shapes: M x N positions, K x N
             actuator modes; docs/codegen.md lists them):
             step (x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2], Ts) -> (U_u_re, U_u_im,
-            U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2]); law: the same
+            U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2]), and under the
+            normalised law also V[2] (the functional of each field) and normaliser[2] (1 + N of
+            each estimate); law: the same
             without Ts and without tau, dhat_next; gains (dhat[2]) -> the law's gains
             (`gain_layout`); law_gains: law inputs without dhat, then the gains; law_fixed: law
             inputs without dhat.
@@ -180,26 +177,39 @@ class Controller:
     def _positions(x, y, z) -> dict:
         return {"u": Cx(x, y), "z": Cx(z)}
 
+    @property
+    def normalised(self) -> bool:
+        """Whether the step runs the normalised law (adaptation.law = "normalized")."""
+        return self.design.adaptation.law == "normalized"
+
     def _step(self, backend: GraphBackend) -> ca.Function:
         x, y, z, a, b, c, d, dhat, ts = self._inputs()
         pos = self._positions(x, y, z)
-        ou = field_outputs(self.laws["u"], pos["u"], Cx(a, b), dhat[0], True, backend)
-        oz = field_outputs(self.laws["z"], pos["z"], Cx(c, d), dhat[1], True, backend)
-        tau = ca.vertcat(ou["tau"], oz["tau"])
-        dl = self.design.delay
-        rho = self.design.adaptation.rho
-        if self.design.adaptation.estimate == "shared":
-            drive = ca.vertcat(tau[0] + tau[1], tau[0] + tau[1])
-        else:
-            drive = tau
+        ad, dl = self.design.adaptation, self.design.delay
+        functional = ad.functional if self.normalised else None
+        if functional is not None and self.weights is None:
+            raise ValueError("the normalised law needs the weights b1, b2 (toolkit.proof.normalizer_weights(design))")
+        th = {"u": Cx(a, b), "z": Cx(c, d)}
+        out = {f: field_outputs(self.laws[f], pos[f], th[f], dhat[i], True, backend, functional) for i, f in enumerate(th)}
+        tau = ca.vertcat(out["u"]["tau"], out["z"]["tau"])
+        shared = ad.estimate == "shared"
+        drive = ca.vertcat(tau[0] + tau[1], tau[0] + tau[1]) if shared else tau
+        extra, normaliser = [], [None, None]
+        if functional is not None:
+            V = ca.vertcat(*(combine(out[f]["pieces"], dhat[i], self.weights, functional) for i, f in enumerate(th)))
+            scale = (lambda i: 1.0 / dhat[i]) if ad.scaling == "V/Dh" else (lambda i: 1.0)
+            N = [(V[0] + V[1]) * scale(i) for i in range(2)] if shared else [V[i] * scale(i) for i in range(2)]
+            normaliser = [1.0 + n for n in N]
+            extra = [V, ca.vertcat(*normaliser)]
         nxt = []
         for i in range(2):
-            step = rho * _update.projection(dhat[i], drive[i], dl.lower, dl.upper) * ts
-            nxt.append(ca.fmin(ca.fmax(dhat[i] + step, dl.lower), dl.upper))
-        Uu, Uz, Pu, Pz = ou["U"], oz["U"], ou["Phi"], oz["Phi"]
+            rate = _update.update_rate(dhat[i], drive[i], normaliser[i], ad.rho, dl.lower, dl.upper)
+            nxt.append(_update.projected_step(dhat[i], rate, ts, dl.lower, dl.upper))
+        Uu, Uz, Pu, Pz = out["u"]["U"], out["z"]["U"], out["u"]["Phi"], out["z"]["Phi"]
         ins = [x, y, z, a, b, c, d, dhat, ts]
-        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt)]
-        return ca.Function(FUNCTIONS["step"], ins, backend.finish(ins, outs), STEP_INPUTS, STEP_OUTPUTS)
+        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt), *extra]
+        names = STEP_OUTPUTS + (LYAPUNOV_OUTPUTS if extra else [])
+        return ca.Function(FUNCTIONS["step"], ins, backend.finish(ins, outs), STEP_INPUTS, names)
 
     def _law(self, backend: GraphBackend) -> ca.Function:
         x, y, z, a, b, c, d, dhat, _ = self._inputs()
@@ -209,95 +219,6 @@ class Controller:
         ins = [x, y, z, a, b, c, d, dhat]
         outs = [*ou["U"].parts(), oz["U"].parts()[0], *ou["Phi"].parts(), *oz["Phi"].parts()]
         return ca.Function(FUNCTIONS["law"], ins, backend.finish(ins, outs), [*LAW_INPUTS, "dhat"], LAW_OUTPUTS)
-
-    # ---------------------------------------------------------------- the law's gains
-    def _symbolic_gains(self, backend: GraphBackend = GRAPH) -> tuple[ca.MX, dict]:
-        """(dhat[2], {field: `law.gains` at dhat[i]}): the graph of the gains, built once per
-        backend, for `gain_layout` and the gains Function."""
-        cache = self.__dict__.setdefault("_gain_graphs", {})
-        if backend.name not in cache:
-            dhat = ca.MX.sym("dhat", 2)
-            laws = enumerate(self.laws.items())
-            cache[backend.name] = dhat, {
-                name: _law.gains(law, backend.kernel_arrays(law, dhat[i]), dhat[i]) for i, (name, law) in laws
-            }
-        return cache[backend.name]
-
-    @cached_property
-    def gain_layout(self) -> tuple[tuple[str, str, str, tuple[int, int]], ...]:
-        """The gains of the control law as the generated code passes them: (field, array, part,
-        shape) for every part of `law.gains` that is not zero for every Dh (Im is absent
-        for real kernels), fields u then z, arrays G1w, cg, W, parts re then im."""
-        _, gains = self._symbolic_gains()
-        return tuple(
-            (name, key, part, x.shape)
-            for name, arrays in gains.items()
-            for key, val in arrays.items()
-            for part, x in (("re", val.re), ("im", val.im))
-            if x is not None
-        )
-
-    @staticmethod
-    def gain_names(layout) -> list[str]:
-        """Input names of the gains.
-
-        Parameters
-        ----------
-        layout : tuple
-            `gain_layout` (or a part of it).
-
-        Returns
-        -------
-        list of str
-            G1w_u_re, ... in layout order.
-        """
-        return [f"{key}_{name}_{part}" for name, key, part, _ in layout]
-
-    def _gains_from_parts(self, parts) -> dict:
-        """{field: {array: Cx}} from the flat parts in `gain_layout` order."""
-        gains: dict = {name: {} for name in self.laws}
-        for (name, key, part, _), x in zip(self.gain_layout, parts):
-            c = gains[name].setdefault(key, Cx(None, None))
-            setattr(c, part, x)
-        return gains
-
-    def _gains(self, backend: GraphBackend) -> ca.Function:
-        """controller_gains(dhat[2]) -> the control law's gains at Dh (`gain_layout`: G1w, cg, W
-        of u, then of z): everything of the law that depends on Dh.  `control_law_gains` with
-        these gains is the control law at Dh; computing them once per new Dh (after the update,
-        before the next sample) takes the kernels off the sample's critical path."""
-        dhat, gains = self._symbolic_gains(backend)
-        outs = [getattr(gains[name][key], part) for name, key, part, _ in self.gain_layout]
-        outs = backend.finish([dhat], outs)
-        return ca.Function(FUNCTIONS["gains"], [dhat], outs, ["dhat"], self.gain_names(self.gain_layout))
-
-    def _law_from_gains(self, gains: dict, backend: GraphBackend):
-        """Symbolic inputs (x, y, z, vt_*) and the outputs U, Phi of the law from the gains
-        {field: {array: Cx}} (constants or symbols)."""
-        x, y, z, a, b, c, d, _, _ = self._inputs()
-        pos, th = self._positions(x, y, z), {"u": Cx(a, b), "z": Cx(c, d)}
-        outs = {name: law_modes(law, pos[name], th[name], gains[name], backend) for name, law in self.laws.items()}
-        (_, Pu, Uu), (_, Pz, Uz) = outs["u"], outs["z"]
-        return [x, y, z, a, b, c, d], [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts()]
-
-    def _law_gains(self, backend: GraphBackend) -> ca.Function:
-        """control_law_gains(x, y, z, vt_*, *gains) -> U and Phi: the control law from gains
-        computed beforehand by the gains Function (at the current Dh); the same outputs as the
-        law at that Dh, without computing a kernel."""
-        names = self.gain_names(self.gain_layout)
-        syms = [ca.MX.sym(n, *shape) for n, (*_, shape) in zip(names, self.gain_layout)]
-        ins, outs = self._law_from_gains(self._gains_from_parts(syms), backend)
-        outs = backend.finish(ins + syms, outs)
-        return ca.Function(FUNCTIONS["law_gains"], ins + syms, outs, LAW_INPUTS + names, LAW_OUTPUTS)
-
-    def _law_fixed(self, backend: GraphBackend, dhat: float) -> ca.Function:
-        """control_law_fixed(x, y, z, vt_*) -> U and Phi: the control law with its gains computed
-        once, at dhat, for operation with a known delay (Dh constant); the gains are constants
-        of the generated code."""
-        values = [ca.DM(v) for v in self.function("gains").call([ca.DM([dhat, dhat])])]
-        ins, outs = self._law_from_gains(self._gains_from_parts(values), backend)
-        outs = backend.finish(ins, outs)
-        return ca.Function(FUNCTIONS["law_fixed"], ins, outs, LAW_INPUTS, LAW_OUTPUTS)
 
     # ---------------------------------------------------------------- diagnostics
     def field_function(self, name: str) -> ca.Function:
@@ -312,7 +233,8 @@ class Controller:
         -------
         casadi.Function
             (pos_re, pos_im (M x N), vt_re, vt_im (K x N), dhat) -> Phi (re, im; 1 x N), h, P1
-            (form A), P1 (form B) (re, im; (K+1) x N each), tau.
+            (form A), P1 (form B) (re, im; (K+1) x N each), tau, and the Lyapunov functional's
+            pieces (`evaluate.PIECES`, field totals).
         """
         cache = self.__dict__.setdefault("_field_fns", {})
         if name not in cache:
@@ -337,7 +259,8 @@ class Controller:
         Returns
         -------
         FieldEvaluation
-            Phi (N,), h, P1 and P1 form B ((K+1, N)), tau; NumericalOverflow if any is not finite.
+            Phi (N,), h, P1 and P1 form B ((K+1, N)), tau and the functional's pieces;
+            NumericalOverflow if any is not finite.
         """
         positions = np.asarray(positions, dtype=complex)
         th = np.asarray(vartheta_modes, dtype=complex)
@@ -349,6 +272,7 @@ class Controller:
             P1=res[4] + 1j * res[5],
             P1_form_b=res[6] + 1j * res[7],
             tau=float(res[8].item()),
+            pieces={k: float(v.item()) for k, v in zip(PIECES, res[9:])},
         )
         check_finite({"Phi": out.Phi, "h": out.h, "P1": out.P1, "P1_form_b": out.P1_form_b, "tau": out.tau})
         return out
@@ -370,18 +294,11 @@ class Controller:
         Returns
         -------
         StepOutput
-            U, Phi, tau and the next estimates per field; NumericalOverflow if not finite.
+            U, Phi, tau and the next estimates per field (under the normalised law also V and
+            the normaliser); NumericalOverflow if not finite.
         """
         vu = np.asarray(vartheta_u, dtype=complex)
         vz = np.asarray(vartheta_z, dtype=complex)
         dh = np.broadcast_to(np.asarray(dhat, dtype=float), (2,))
         fn = self.function("step")
-        r = [np.asarray(v) for v in fn(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time)]
-        out = StepOutput(
-            U={"u": (r[0] + 1j * r[1]).ravel(), "z": r[2].ravel()},
-            Phi={"u": (r[3] + 1j * r[4]).ravel(), "z": (r[5] + 1j * r[6]).ravel()},
-            tau={"u": float(r[7].ravel()[0]), "z": float(r[7].ravel()[1])},
-            dhat_next={"u": float(r[8].ravel()[0]), "z": float(r[8].ravel()[1])},
-        )
-        check_finite({"U": out.U, "tau": out.tau, "dhat": out.dhat_next})
-        return out
+        return step_output([np.asarray(v) for v in fn(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time)])

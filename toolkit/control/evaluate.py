@@ -1,6 +1,7 @@
-"""Numpy results of the controller's Functions: one controller step (`StepOutput`) and one
-field's diagnostics (`FieldEvaluation`), frozen, with `to_dict()`; and the finiteness check that
-turns a non-finite controller quantity into `NumericalOverflow` (never passed on as NaN)."""
+"""Numpy results of the controller's Functions: one controller step (`StepOutput`, from the
+step's flat outputs by `step_output`) and one field's diagnostics (`FieldEvaluation`), frozen,
+with `to_dict()`; and the finiteness check that turns a non-finite controller quantity into
+`NumericalOverflow` (never passed on as NaN)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ from ..numerics.cx import Cx
 from . import update as _update
 from .field import FieldLaw
 from .fieldgraph import field_outputs
+from .functional import H2_PIECES, L2_PIECES
 
-__all__ = ["FIELDS", "FieldEvaluation", "StepOutput", "check_finite", "field_function"]
+__all__ = ["FIELDS", "FieldEvaluation", "StepOutput", "check_finite", "field_function", "step_output"]
 
 #: The two fields, in the order of every two-element array (dhat, tau): u = x + jy, then z.
 FIELDS = ("u", "z")
@@ -46,12 +48,19 @@ class StepOutput:
         The update law's drive tau of each field (equ-tau).
     dhat_next : dict of str to float
         The delay estimates after one projected update step (equ-law1)-(equ-law2).
+    V : dict of str to float or None
+        The Lyapunov functional of each field (docs/adaptation.md); None for the law as printed.
+    normaliser : dict of str to float or None
+        1 + N, what the normalised law divided each estimate's drive by; None for the law as
+        printed.
     """
 
     U: dict
     Phi: dict
     tau: dict
     dhat_next: dict
+    V: dict | None = None
+    normaliser: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain data.
@@ -61,7 +70,25 @@ class StepOutput:
         dict
             Every attribute; complex arrays as {"re": [...], "im": [...]}.
         """
-        return {k: _plain(getattr(self, k)) for k in ("U", "Phi", "tau", "dhat_next")}
+        return {k: _plain(getattr(self, k)) for k in ("U", "Phi", "tau", "dhat_next", "V", "normaliser")}
+
+
+def step_output(o: list) -> StepOutput:
+    """A `StepOutput` from the step Function's outputs (flat numpy arrays in `STEP_OUTPUTS`
+    order, with V and normaliser last under the normalised law); NumericalOverflow if anything
+    is not finite."""
+    pair = lambda a: {"u": float(a.ravel()[0]), "z": float(a.ravel()[1])}
+    out = StepOutput(
+        U={"u": (o[0] + 1j * o[1]).ravel(), "z": o[2].ravel().copy()},
+        Phi={"u": (o[3] + 1j * o[4]).ravel(), "z": (o[5] + 1j * o[6]).ravel()},
+        tau=pair(o[7]),
+        dhat_next=pair(o[8]),
+        V=pair(o[9]) if len(o) > 9 else None,
+        normaliser=pair(o[10]) if len(o) > 10 else None,
+    )
+    check_finite({k: v for k, v in (("U", out.U), ("Phi", out.Phi), ("tau", out.tau), ("dhat_next", out.dhat_next),
+                                    ("V", out.V), ("normaliser", out.normaliser)) if v is not None})
+    return out
 
 
 @dataclass(frozen=True)
@@ -80,6 +107,9 @@ class FieldEvaluation:
         P1_n(tau_k) as int gamma_n d_t phi_n (form B), complex (K+1, N).
     tau : float
         The update law's drive tau (equ-tau).
+    pieces : dict of str to float
+        The Lyapunov functional's pieces, field totals (`toolkit.control.functional.L2_PIECES`
+        and `H2_PIECES`), at this Dh.
     """
 
     Phi: np.ndarray
@@ -87,6 +117,7 @@ class FieldEvaluation:
     P1: np.ndarray
     P1_form_b: np.ndarray
     tau: float
+    pieces: dict
 
     def to_dict(self) -> dict:
         """Plain data.
@@ -96,7 +127,7 @@ class FieldEvaluation:
         dict
             Every attribute; complex arrays as {"re": [...], "im": [...]}.
         """
-        return {k: _plain(getattr(self, k)) for k in ("Phi", "h", "P1", "P1_form_b", "tau")}
+        return {k: _plain(getattr(self, k)) for k in ("Phi", "h", "P1", "P1_form_b", "tau", "pieces")}
 
 
 def check_finite(values: dict, what: str = "controller output") -> None:
@@ -108,16 +139,20 @@ def check_finite(values: dict, what: str = "controller output") -> None:
             raise NumericalOverflow(f"{what} {k} is not finite (kernels beyond double precision?)")
 
 
+#: The pieces of the Lyapunov functional among `field_function`'s outputs, in order.
+PIECES = (*L2_PIECES, *H2_PIECES)
+
+
 def field_function(law: FieldLaw) -> ca.Function:
-    """field_<name>(pos_re, pos_im, vt_re, vt_im, dhat) -> Phi, h, P1 (form A), P1 (form B), tau of
-    one field, plain graph (`Controller.field_function` caches it; `Controller.evaluate_field`
-    calls it)."""
+    """field_<name>(pos_re, pos_im, vt_re, vt_im, dhat) -> Phi, h, P1 (form A), P1 (form B), tau
+    and the Lyapunov functional's pieces (`PIECES`) of one field, plain graph
+    (`Controller.field_function` caches it; `Controller.evaluate_field` calls it)."""
     name, M, N, K = law.spec.name, law.M, law.N, law.K
     pr, pi = ca.MX.sym("pos_re", M, N), ca.MX.sym("pos_im", M, N)
     tr, ti = ca.MX.sym("vt_re", K, N), ca.MX.sym("vt_im", K, N)
     dhat = ca.MX.sym("dhat")
     u = Cx(pr, None if law.real_field else pi)  # a real field ignores pos_im
-    out = field_outputs(law, u, Cx(tr, ti), dhat, True)
+    out = field_outputs(law, u, Cx(tr, ti), dhat, True, functional="H2")
     rate_ln = _update.modal_phi(law, _update.network_rate(law, u))
     p1b = _update.p1(law, out["arrays"], out["phi_ln"], None, phidot_ln=rate_ln)  # the same kernel arrays
     full = law.full_spectrum
@@ -125,7 +160,7 @@ def field_function(law: FieldLaw) -> ca.Function:
     return ca.Function(
         f"field_{name}",
         [pr, pi, tr, ti, dhat],
-        [*outs, out["tau"]],
+        [*outs, out["tau"], *(out["pieces"][k] for k in PIECES)],
         ["pos_re", "pos_im", "vt_re", "vt_im", "dhat"],
-        ["Phi_re", "Phi_im", "h_re", "h_im", "P1_re", "P1_im", "P1B_re", "P1B_im", "tau"],
+        ["Phi_re", "Phi_im", "h_re", "h_im", "P1_re", "P1_im", "P1B_re", "P1B_im", "tau", *PIECES],
     )

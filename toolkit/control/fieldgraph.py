@@ -12,6 +12,7 @@ from . import law as _law
 from .backend import GRAPH, GraphBackend
 from .field import FieldLaw
 from .fourier import angular_idft
+from .functional import field_functional
 from .reductions import straight_line
 
 __all__ = ["field_outputs", "leader_values", "law_modes", "used_columns"]
@@ -52,16 +53,26 @@ def law_modes(law: FieldLaw, u: Cx, th: Cx, gains: dict, backend: GraphBackend =
     return straight_line(f"fixed_modes_{name}", tail, *sums, cg)
 
 
-def field_outputs(law: FieldLaw, u: Cx, th: Cx, dhat, update: bool, backend: GraphBackend = GRAPH) -> dict:
+def field_outputs(
+    law: FieldLaw, u: Cx, th: Cx, dhat, update: bool, backend: GraphBackend = GRAPH, functional: str | None = None
+) -> dict:
     """The control law at dhat through its gains (the one implementation of the law): {"Phi":
     all N modes, "U": at the leaders, "arrays": the kernel arrays}, and with update the update
-    law's "tau" (from the plain graph also "h" and "P1") and "phi_ln"."""
+    law's "tau" (from the plain graph also "h" and "P1") and "phi_ln"; with a functional ("L2"
+    or "H2") also "pieces", the totals of the Lyapunov functional's pieces
+    (`functional.field_functional`)."""
     arrays = backend.kernel_arrays(law, dhat)
     Phi, Phi_all, U = law_modes(law, u, th, _law.gains(law, arrays, dhat), backend)
     out = {"Phi": Phi_all, "U": U, "arrays": arrays}
     if update:
         th = used_columns(law, th)
         rows = Cx(ca.horzcat(th.re.T, Phi.re.T), ca.horzcat(th.im.T, Phi.im.T))  # Nm x (K+1)
-        phi_ln = backend.modal_positions(law, u)
-        out.update(backend.update_law(law, arrays, dhat, rows, phi_ln), phi_ln=phi_ln)
+        if functional is None:
+            phi_ln = backend.modal_positions(law, u)
+            out.update(backend.update_law(law, arrays, dhat, rows, phi_ln), phi_ln=phi_ln)
+        else:
+            rings = backend.ring_modes(law, u)
+            phi_ln = backend.sine_coefficients(law, rings)
+            tail = backend.update_law(law, arrays, dhat, rows, phi_ln, functional)
+            out.update(tail, phi_ln=phi_ln, pieces=field_functional(law, rings, rows, tail, dhat, functional))
     return out

@@ -1,7 +1,8 @@
-"""The update law's pieces for one field (SPEC section 6): the sine coefficients of phi
-(`modal_phi`), the predicted terms, the transformation h_n (equ-transformation2), P1_n in two
-forms, tau (equ-tau) and the projection (equ-law2).  Modes as rows throughout: h and P1 are
-Nm x (K+1) on the actuator grid.
+"""The update law's pieces for one field (SPEC section 6): the rings' angular modes of phi and
+their sine coefficients (`ring_modes`, `sine_coefficients`, `modal_phi`), the predicted terms,
+the transformation h_n (equ-transformation2), P1_n in two forms, tau (equ-tau), the projection
+(equ-law2), the update law's rate and its projected Euler step (`update_rate`, `projected_step`:
+either law of docs/adaptation.md).  Modes as rows throughout: h and P1 are Nm x (K+1) on the actuator grid.
 """
 
 from __future__ import annotations
@@ -24,23 +25,38 @@ __all__ = [
     "predicted",
     "predicted_pairs",
     "projection",
+    "ring_modes",
     "row_sums",
+    "sine_coefficients",
     "tau",
     "tau_of_modes",
     "transformation",
+    "update_rate",
+    "projected_step",
 ]
 
 
-def modal_phi(law: FieldLaw, phi: Cx) -> Cx:
-    """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode, the rings'
-    FFTs (Nm x (M - 2), the straight-line FFT of each ring mapped over the rings) times the
-    factors of S^T (`FieldLaw.projector_factors`: data on the left, sparse constants on the right)."""
-    # dense, so that a real field's zero Im of modes 0, N/2 does not send the products below
-    # to the general kernel
-    out = angular_dft_columns(phi.T(), law.used_modes).map(ca.densify)
+def ring_modes(law: FieldLaw, phi: Cx) -> Cx:
+    """The angular modes of phi on every interior ring, Nm x (M - 2) (modes as rows): the
+    straight-line FFT of each ring mapped over the rings."""
+    # dense, so that a real field's zero Im of modes 0, N/2 does not send the products of
+    # `sine_coefficients` to the general kernel
+    return angular_dft_columns(phi.T(), law.used_modes).map(ca.densify)
+
+
+def sine_coefficients(law: FieldLaw, rings: Cx) -> Cx:
+    """phi_{n, l} (Nm x I) from `ring_modes`: times the factors of S^T (`FieldLaw.projector_factors`:
+    data on the left, sparse constants on the right)."""
+    out = rings
     for factor in law.projector_factors:
         out = out.map(lambda x, f=factor: ca.mtimes(x, f))
     return out
+
+
+def modal_phi(law: FieldLaw, phi: Cx) -> Cx:
+    """phi_{n, l} (Nm x I, modes as rows): sine coefficients of each angular mode,
+    `sine_coefficients` of `ring_modes`."""
+    return sine_coefficients(law, ring_modes(law, phi))
 
 
 def e_gain(law: FieldLaw, arrays: dict) -> tuple[Cx, Cx]:
@@ -141,3 +157,19 @@ def projection(dhat, tau, lower: float, upper: float):
     at_lower = ca.logic_and(dhat <= lower, tau < 0)
     at_upper = ca.logic_and(dhat >= upper, tau > 0)
     return ca.if_else(ca.logic_or(at_lower, at_upper), 0.0, tau)
+
+
+def update_rate(dhat, drive, normaliser, rho: float, lower: float, upper: float):
+    """Dh' = rho Proj{drive / normaliser} (equ-law1)-(equ-law2): normaliser None is the law as
+    printed (drive = tau), the normalised law passes 1 + N (docs/adaptation.md).  Numbers or
+    CasADi expressions: the controller's graph and the simulator share it."""
+    if normaliser is not None:
+        drive = drive / normaliser
+    rate = rho * projection(dhat, drive, lower, upper)
+    return rate if isinstance(rate, (ca.MX, ca.SX)) else float(rate)
+
+
+def projected_step(dhat, rate, sample_time, lower: float, upper: float):
+    """Dh_next = clip(Dh + rate Ts) in [lower, upper]: the forward-Euler step of the update law,
+    the clip making "Dh never leaves [D_lo, D_hi]" exact for the discrete law."""
+    return ca.fmin(ca.fmax(dhat + rate * sample_time, lower), upper)

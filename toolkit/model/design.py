@@ -8,7 +8,8 @@ Schema (docs/design-files.md has the full table)::
 
     name = "..."
     [delay]       true, lower, upper, initial_estimate
-    [adaptation]  rho in (0, 1), estimate = "shared" | "separate"
+    [adaptation]  rho in (0, 1), estimate = "shared" | "separate", law = "normalized" | "paper",
+                  functional = "L2" | "H2", scaling = "V/Dh" | "V"  (docs/adaptation.md)
     [u], [z]      lam, beta, f, g  (Fourier tables {"n" = value}); u may be complex
     [u.initial], [z.initial]   the same keys: the formation the agents start from
     [grid]        M, N, tolerance, optional actuator_nodes (default M)
@@ -30,7 +31,11 @@ from ..numerics.entire import sin_w_over_w
 from .network import Chain, angular_eigenvalues, angular_modes
 
 __all__ = [
+    "ESTIMATES",
+    "FUNCTIONALS",
+    "LAWS",
     "RESONANCE_TOL",
+    "SCALINGS",
     "AdaptationSpec",
     "ConditionsSpec",
     "DelaySpec",
@@ -41,6 +46,17 @@ __all__ = [
     "SimulationSpec",
     "validate",
 ]
+
+#: The update laws (docs/adaptation.md): "normalized" divides tau by 1 + N, N the Lyapunov
+#: functional's L2 level over Dh (the default); "paper" is (equ-law1) as printed.
+LAWS = ("normalized", "paper")
+#: The functional of the normalised law: "L2" (V1's terms that bound |tau|, the default) or "H2"
+#: (all of V1, kept for study: it freezes the estimate, docs/adaptation.md).
+FUNCTIONALS = ("L2", "H2")
+#: N = V/Dh (Bresch-Pietri and Krstic's scaling, the default) or N = V.
+SCALINGS = ("V/Dh", "V")
+#: One estimate for both fields (driven by tau_u + tau_z) or one per field.
+ESTIMATES = ("shared", "separate")
 
 #: |sin(w)/w| below this (w = sqrt(lam' - n^2)) counts as resonance: no steady state.
 RESONANCE_TOL = 1e-9
@@ -108,8 +124,14 @@ class DelaySpec:
 
 @dataclass(frozen=True)
 class AdaptationSpec:
+    """The update law: its gain rho, shared or separate estimates, and which law (`LAWS`) with the
+    normalised law's functional (`FUNCTIONALS`) and scaling (`SCALINGS`)."""
+
     rho: float
     estimate: str = "shared"
+    law: str = "normalized"
+    functional: str = "L2"
+    scaling: str = "V/Dh"
 
 
 @dataclass(frozen=True)
@@ -225,6 +247,10 @@ def validate(d: Design) -> None:
             raise DesignError(f"delay.{k}", f"must lie in [delay.lower, delay.upper] = [{dl.lower}, {dl.upper}], got {v}")
     if not 0.0 < d.adaptation.rho < 1.0:
         raise DesignError("adaptation.rho", f"must lie in (0, 1) (equ-law1), got {d.adaptation.rho}")
+    for key, allowed in (("estimate", ESTIMATES), ("law", LAWS), ("functional", FUNCTIONALS), ("scaling", SCALINGS)):
+        value = getattr(d.adaptation, key)
+        if value not in allowed:
+            raise DesignError(f"adaptation.{key}", f"must be one of {', '.join(map(repr, allowed))}, got {value!r}")
 
     gr = d.grid
     if gr.M < 5:

@@ -159,11 +159,14 @@ def parse_design(doc: dict, source: str = "") -> Design:
     d = _table(doc, "delay", {"true", "lower", "upper", "initial_estimate"})
     delay = DelaySpec(**{k: _real(d[k], f"delay.{k}") for k in ("true", "lower", "upper", "initial_estimate")})
 
-    a = _table(doc, "adaptation", {"rho"}, {"estimate"})
-    estimate = a.get("estimate", "shared")
-    if estimate not in ("shared", "separate"):
-        raise DesignError("adaptation.estimate", f'must be "shared" or "separate", got {estimate!r}')
-    adaptation = AdaptationSpec(rho=_real(a["rho"], "adaptation.rho"), estimate=estimate)
+    a = _table(doc, "adaptation", {"rho"}, {"estimate", "law", "functional", "scaling"})
+    choices = {}
+    for key in ("estimate", "law", "functional", "scaling"):
+        if key in a:
+            if not isinstance(a[key], str):
+                raise DesignError(f"adaptation.{key}", f"must be a string, got {a[key]!r}")
+            choices[key] = a[key]
+    adaptation = AdaptationSpec(rho=_real(a["rho"], "adaptation.rho"), **choices)  # validated below
 
     g = _table(doc, "grid", {"M", "N", "tolerance"}, {"actuator_nodes"})
     M = _integer(g["M"], "grid.M")

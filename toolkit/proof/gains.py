@@ -17,7 +17,7 @@ from .paper import PaperAssessment, assess_paper_bounds
 from .roa import DEFAULT_MARGIN, Optimum, optimise_M1
 from .sigmas import SigmaOptimum, maximise_area, maximise_kappa1
 
-__all__ = ["GainsReport", "gains_report"]
+__all__ = ["GainsReport", "gain_optimum", "gains_report"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +118,34 @@ class GainsReport:
         }
 
 
+def _chain(design, norms: ProofConstants) -> tuple[ChainInputs, ConditionSet]:
+    d = design.delay
+    inp = ChainInputs(design.adaptation.rho, d.lower, d.upper, norms.log_L1, norms.log_R1, norms.log_R2)
+    return inp, ConditionSet(SIGMA_PAPER, d.lower, d.upper)
+
+
+def gain_optimum(design, margin: float = DEFAULT_MARGIN, norms: ProofConstants | None = None) -> Optimum:
+    """The optimum of M1 over (b1, b2, eps1) alone (`GainsReport.optimum`, without the rest of the
+    report).
+
+    Parameters
+    ----------
+    design : Design
+        The validated design.
+    margin : float
+        Relative margin kept on every strict inequality of the optimisation.
+    norms : ProofConstants, optional
+        L1, R1, R2 computed beforehand (default: `toolkit.proof.norms.proof_constants(design)`).
+
+    Returns
+    -------
+    Optimum
+        b1, b2, eps1 and the constants at the optimum (`optimum.constants`).
+    """
+    inp, cs = _chain(design, norms or proof_constants(design))
+    return optimise_M1(cs, inp, margin)
+
+
 def gains_report(design, margin: float = DEFAULT_MARGIN, norms: ProofConstants | None = None) -> GainsReport:
     """Everything Section 5 asks of a design (`formation gains`; a few seconds, the kernel norms
     dominate).
@@ -138,8 +166,7 @@ def gains_report(design, margin: float = DEFAULT_MARGIN, norms: ProofConstants |
     """
     d = design.delay
     norms = norms or proof_constants(design)
-    inp = ChainInputs(design.adaptation.rho, d.lower, d.upper, norms.log_L1, norms.log_R1, norms.log_R2)
-    cs = ConditionSet(SIGMA_PAPER, d.lower, d.upper)
+    inp, cs = _chain(design, norms)
     opt = optimise_M1(cs, inp, margin)
     return GainsReport(
         design=design.name,

@@ -9,6 +9,9 @@ Phi_k).  Before the switch nothing was commanded: S_k = 0 for k < 0.  The held s
   interval [-Ts, 0] ramps from the pre-switch value 0 to S_0.
 * "zoh" (zero-order hold): S(t) = S_k on [t_k, t_{k+1}), S(t) = 0 for t < 0.
 
+`hold_before` replaces the pre-switch value 0 by a held command S_{-1} (the one that kept the
+initial formation's leaders in place): then S(t) = S_{-1} for t <= -Ts (FOH) or t < 0 (ZOH).
+
 The plant receives S(t - D) with the TRUE delay D, which the controller never sees.  With the FOH,
 S(t - D) on [t, t + Ts] needs the sample at t - D + Ts <= t (D >= Ts, enforced by the design
 loader), so the delayed FOH is causal: physically a causal FOH whose own lag of one sample is
@@ -50,6 +53,14 @@ class DelayLine:
         self.count = 0
         # row j + 1 holds sample j; row 0 is the pre-switch sample S_{-1} = 0
         self._data = {name: np.zeros((capacity + 2, n), dtype=complex) for name, n in channels.items()}
+
+    def hold_before(self, values: dict) -> None:
+        """The pre-switch sample S_{-1} of every channel (default 0), held for all earlier times;
+        before the first `push` only."""
+        if self.count:
+            raise DelayError("the pre-switch sample is set before the first sample")
+        for name, arr in self._data.items():
+            arr[0] = values[name]
 
     def push(self, values: dict) -> None:
         """Append sample k = count for every channel."""

@@ -7,13 +7,18 @@ At every sample t_k = k Ts:
    ring M-1 at g(theta) + U(theta, t_k - D), the delayed, held command);
 2. the actuator state vartheta(tau_j, t_k) = Phi(t_k - D (1 - tau_j)), j = 0..K-1, is read from the
    delay line (the controller never sees D: it receives a measured state, SPEC section 3);
-3. one controller step returns U_k, Phi_k, tau_k and the projected update Dh_{k+1} = clip(Dh_k +
-   Ts rho Proj{tau_k}) (forward Euler of (equ-law1); the clip keeps Dh in [D_lo, D_hi] exactly);
+3. one controller step returns U_k, Phi_k, tau_k and the Lyapunov functional V_k with the
+   normaliser 1 + N_k; the run's update law gives Dh_{k+1} = clip(Dh_k + Ts rho Proj{tau_k / n_k})
+   with n_k = 1 (adaptation.law = "paper", (equ-law1) as printed) or 1 + N_k ("normalized",
+   docs/adaptation.md): forward Euler, the clip keeps Dh in [D_lo, D_hi] exactly;
 4. the delay line stores (U_k, Phi_k), and the plant is advanced to t_{k+1} with the held input
    U(t - D), split at the kinks of the delayed hold (exact on every piece for the exact backend).
 
 At t = 0 the parameters switch from the initial formation (the agents start at its network steady
-state) to the target one; no command was issued before (the samples before t = 0 are zero).
+state) to the target one; no command was issued before (the samples before t = 0 are zero).  For
+the region-of-attraction study the initial deviation is scaled by r (`initial_scale`: followers
+at target + r (initial - target)), and the line may hold the pre-switch command r (g_initial - g)
+that kept the initial formation's leaders in place (`initial_line = "hold"`).
 
 Divergence: a non-finite value, a NumericalOverflow from the controller, or max |u - ubar| beyond
 `divergence_factor * (max |u(0) - ubar| + 1)` (both fields) stops the run; the result says so.
@@ -30,13 +35,15 @@ import numpy as np
 
 from ..control.controller import Controller
 from ..control.evaluate import FIELDS
+from ..control.field import FieldLaw
 from ..control.operators import mass_matrix
-from ..control.update import projection
+from ..control.update import projected_step, update_rate
 from ..exceptions import NumericalOverflow
 from ..model.agents import field_networks
 from ..model.design import Design
 from ..model.formation import network_formation
-from ..model.network import s_grid, theta_grid
+from ..model.network import s_grid, theta_grid, to_angular_modes
+from ..proof.normalizer import normalizer_weights
 from .delay import DelayLine
 from .options import SimulationOptions, prepare_design
 from .plant import make_backend
@@ -120,12 +127,14 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     nets = {net.name: net for net in networks}
     kw = {} if options.backend == "exact" else {"rtol": options.rtol, "atol": options.atol}
     plant = make_backend(options.backend, networks, **kw)
+    r = float(options.initial_scale)
     for fs in d.fields:
-        plant.set_positions(fs.name, nets[fs.name].physical(network_formation(fs.initial, M, N))[1:-1])
+        target = nets[fs.name].formation
+        start = target + r * (nets[fs.name].physical(network_formation(fs.initial, M, N)) - target)
+        plant.set_positions(fs.name, start[1:-1])
 
-    # the controller does not depend on [simulation]: keep the design's own (one compiled step
-    # per design, whatever t_end or Ts a run uses)
-    fn, kind = step_function(d.replace(simulation=design.simulation), options.kernels, options.compiled)
+    # one compiled step per design, whatever its true delay, initial estimate, law, t_end or Ts
+    fn, kind = step_function(d, options.kernels, options.compiled)
     step = BoundStep(fn, M, N, K)
     Kd = K * options.diagnostic_refinement
     diag_ctrl = None
@@ -134,14 +143,18 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     M0, M1 = mass_matrices(Kd)
 
     line = DelayLine({f"{k}_{f}": N for k in ("U", "Phi") for f in FIELDS}, Ts, n_steps + 2, options.hold)
+    if options.initial_line == "hold":
+        line.hold_before(_held_command(d, nets, options.kernels, r))
     adaptive = options.adaptive
     dhat = np.full(2, options.dhat if options.dhat is not None else dl.initial_estimate)
-    rho = d.adaptation.rho
-    shared = d.adaptation.estimate == "shared"
+    ad = d.adaptation
+    shared = ad.estimate == "shared"
+    normalised = ad.law == "normalized"
 
     n = n_steps + 1
     rec = {
         "t": np.zeros(n), "dhat": np.zeros((n, 2)), "dhat_dot": np.zeros((n, 2)), "tau": np.full((n, 2), np.nan),
+        "V": np.full((n, 2), np.nan), "normaliser": np.full((n, 2), np.nan),
         "error_max": np.zeros(n), "position_max": np.zeros(n),
     }
     U = {f: np.zeros((n, N), dtype=complex) for f in FIELDS}
@@ -204,6 +217,9 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         U["u"][k], U["z"][k] = out.U["u"], out.U["z"]
         tau_k = np.array([out.tau[f] for f in FIELDS])
         rec["tau"][k] = tau_k
+        rec["V"][k] = [out.V[f] for f in FIELDS]
+        norm_k = [out.normaliser[f] for f in FIELDS] if normalised else [1.0, 1.0]
+        rec["normaliser"][k] = norm_k
         line.push({f"{kind}_{f}": getattr(out, kind)[f] for kind in ("U", "Phi") for f in FIELDS})
         if diag is not None:
             # after the push: the finer nodes in the last interval read the ramp towards Phi_k
@@ -211,7 +227,9 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             _diagnose(diag, k, diag_ctrl, pos, vt_d, dhat, out, M0, M1)
         if adaptive:
             drive = np.full(2, tau_k.sum()) if shared else tau_k
-            rec["dhat_dot"][k] = [rho * float(projection(dhat[i], drive[i], dl.lower, dl.upper)) for i in range(2)]
+            rates = [update_rate(dhat[i], drive[i], norm_k[i] if normalised else None, ad.rho, dl.lower, dl.upper)
+                     for i in range(2)]
+            rec["dhat_dot"][k] = rates
         if k == n_steps or diverged:
             break  # the last command is issued (and recorded), not applied
         try:
@@ -220,7 +238,7 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             diverged, diverged_at, message = True, t, f"plant integration failed after t = {t:.6g} s: {exc}"
             break
         if adaptive:
-            dhat = np.array([out.dhat_next[f] for f in FIELDS])
+            dhat = np.array([projected_step(dhat[i], rates[i], Ts, dl.lower, dl.upper) for i in range(2)])
         if progress is not None:
             progress(k + 1, n_steps)
     loop_time = time.perf_counter() - loop0
@@ -231,12 +249,14 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     result = SimulationResult(
         design_name=d.name,
         design_digest=d.digest(),
-        options={**dataclasses.asdict(options), "adaptive": adaptive, "estimate": d.adaptation.estimate},
+        options={**dataclasses.asdict(options), "adaptive": adaptive, "estimate": ad.estimate, "law": ad.law,
+                 "functional": ad.functional, "scaling": ad.scaling},
         delay_true=D, delay_lower=dl.lower, delay_upper=dl.upper,
         dhat_initial=float(options.dhat if options.dhat is not None else dl.initial_estimate),
         sample_time=Ts, t_end=t_end,
         s=s_grid(M), theta=theta_grid(N), formation=formation,
         t=rec["t"][cut], dhat=rec["dhat"][cut], dhat_dot=rec["dhat_dot"][cut], tau=rec["tau"][cut],
+        V=rec["V"][cut], normaliser=rec["normaliser"][cut], weights=normalizer_weights(d).to_dict(),
         U={f: U[f][cut] for f in FIELDS}, U_applied={f: U_app[f][cut] for f in FIELDS},
         error_ring={f: e_ring[f][cut] for f in FIELDS}, error_mean={f: e_mean[f][cut] for f in FIELDS},
         error_l2={f: e_l2[f][cut] for f in FIELDS},
@@ -248,6 +268,20 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         diagnostics=None if diag is None else {k: v[cut] for k, v in diag.items()},
     )
     return result
+
+
+def _held_command(design: Design, nets: dict, kernels: str, r: float) -> dict:
+    """The pre-switch content of the line: U = r (g_initial - g) at the leaders of ring M-1 (the
+    command that kept the initial formation's leaders in place, scaled like the followers) and its
+    modal form Phi = w_M DFT(U) (vartheta(1) = w_M U, `toolkit.control.fieldgraph.leader_values`)."""
+    g, K = design.grid, design.grid.actuator_nodes - 1
+    out = {}
+    for fs in design.fields:
+        net = nets[fs.name]
+        U = net.physical(r * (fs.initial.profile("g", net.theta) - fs.target.profile("g", net.theta)))
+        w_M = FieldLaw(fs, g.M, g.N, K, kernels, design.delay.lower, g.tolerance).weights[-1]
+        out[f"U_{fs.name}"], out[f"Phi_{fs.name}"] = U, w_M * to_angular_modes(U)
+    return out
 
 
 def _store_frame(frames_t: list, frames: dict, t: float, pos: dict) -> None:

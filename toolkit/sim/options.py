@@ -9,11 +9,15 @@ from dataclasses import dataclass
 
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import SimulationError
-from ..model.design import AdaptationSpec, Design, SimulationSpec
+from ..model.design import ESTIMATES, LAWS, Design, SimulationSpec
 from .delay import HOLDS
 from .plant import BACKENDS
 
-__all__ = ["SimulationOptions", "prepare_design"]
+__all__ = ["INITIAL_LINES", "SimulationOptions", "prepare_design"]
+
+#: What the actuator line holds before the switch at t = 0 (docs/simulation.md): nothing, or the
+#: command that kept the initial formation's leaders in place.
+INITIAL_LINES = ("zero", "hold")
 
 
 @dataclass(frozen=True)
@@ -27,6 +31,11 @@ class SimulationOptions:
     adapt        run the update law (equ-law1); False freezes Dh
     dhat         freeze Dh at this value (implies adapt=False): the mismatch study
     estimate     "shared" | "separate" (overrides adaptation.estimate)
+    law          "normalized" | "paper" (overrides adaptation.law; docs/adaptation.md)
+    initial_scale  r: the followers start at target + r (initial formation - target), and a
+                 held line (initial_line "hold") at r (g_initial - g); 1 is the design's start
+    initial_line "zero" (default: nothing was commanded before t = 0) or "hold" (the line holds
+                 the command that kept the initial formation's leaders in place)
     t_end, sample_time   override the design's [simulation] values
     output_interval      time between stored position frames (default: about 400 frames)
     diagnostics  evaluate h, P1 (both forms) and tau per field at every sample (slow, for tests)
@@ -44,6 +53,9 @@ class SimulationOptions:
     adapt: bool = True
     dhat: float | None = None
     estimate: str | None = None
+    law: str | None = None
+    initial_scale: float = 1.0
+    initial_line: str = "zero"
     t_end: float | None = None
     sample_time: float | None = None
     output_interval: float | None = None
@@ -79,11 +91,17 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
         ("backend", options.backend, BACKENDS),
         ("kernels", options.kernels, KERNEL_FAMILIES),
         ("hold", options.hold, HOLDS),
+        ("initial_line", options.initial_line, INITIAL_LINES),
     ):
         if value not in allowed:
             raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
-    if options.estimate is not None and options.estimate not in ("shared", "separate"):
-        raise SimulationError("estimate", f'must be "shared" or "separate", got {options.estimate!r}')
+    for key, allowed in (("estimate", ESTIMATES), ("law", LAWS)):
+        value = getattr(options, key)
+        if value is not None and value not in allowed:
+            raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
+    if not (isinstance(options.initial_scale, (int, float)) and math.isfinite(options.initial_scale)
+            and options.initial_scale > 0):
+        raise SimulationError("initial_scale", f"must be a positive number, got {options.initial_scale!r}")
     for key in ("t_end", "sample_time", "output_interval", "dhat"):
         v = getattr(options, key)
         if v is not None and not (math.isfinite(v) and v > 0):
@@ -97,8 +115,9 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
         t_end=options.t_end if options.t_end is not None else sim.t_end,
         sample_time=options.sample_time if options.sample_time is not None else sim.sample_time,
     )
-    est = options.estimate or design.adaptation.estimate
-    d = design.replace(simulation=new_sim, adaptation=AdaptationSpec(design.adaptation.rho, est))
+    ad = design.adaptation
+    adaptation = dataclasses.replace(ad, estimate=options.estimate or ad.estimate, law=options.law or ad.law)
+    d = design.replace(simulation=new_sim, adaptation=adaptation)
     dl = d.delay
     if options.dhat is not None and not dl.lower <= options.dhat <= dl.upper:
         raise SimulationError("dhat", f"must lie in [delay.lower, delay.upper] = [{dl.lower}, {dl.upper}], got {options.dhat}")

@@ -99,23 +99,31 @@ def plot_controls(result, path: Path) -> Path:
 
 
 def plot_delay_estimate(result, path: Path) -> Path:
-    """Dh' and Dh (figure2), with the true delay and the bounds."""
-    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    """Dh' and Dh (figure2), with the true delay and the bounds, and beside them the Lyapunov
+    functional V(t) = V_u + V_z with the normaliser (docs/adaptation.md)."""
+    fig, (a, b, c) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     same = np.array_equal(result.dhat[:, 0], result.dhat[:, 1])
     labels = ("shared",) if same else ("u", "z")
     for i, lab in enumerate(labels):
         a.plot(result.t, result.dhat_dot[:, i], label=lab, linewidth=0.8)
         b.plot(result.t, result.dhat[:, i], label=lab, linewidth=1.0)
-    a.set_ylabel("dDh/dt = rho Proj{tau}")
+    a.set_ylabel("dDh/dt = rho Proj{tau / n}")
     a.set_yscale("symlog", linthresh=1e-3)
     for y, style, lab in ((result.delay_true, "--", "D"), (result.delay_lower, ":", "D_lo"), (result.delay_upper, ":", "D_hi")):
         b.axhline(y, linestyle=style, color="k", linewidth=0.8, label=lab)
     b.set_ylabel("Dh")
-    b.set_xlabel("t [s]")
     b.legend(fontsize=8)
-    a.grid(alpha=0.3)
-    b.grid(alpha=0.3)
-    a.set_title(_title(result), fontsize=10)
+    c.semilogy(result.t, _positive(result.V.sum(axis=1)), label="V = V_u + V_z", linewidth=1.0)
+    norm = result.normaliser[:, 0]
+    if np.any(np.isfinite(norm) & (norm != 1.0)):
+        c.semilogy(result.t, _positive(norm - 1.0), "--", label="N (normaliser - 1)", linewidth=0.8)
+    c.axhline(1.0, color="k", linestyle=":", linewidth=0.8)
+    c.set_ylabel(f"Lyapunov functional ({result.options.get('functional', 'L2')})")
+    c.set_xlabel("t [s]")
+    c.legend(fontsize=8)
+    for ax in (a, b, c):
+        ax.grid(alpha=0.3)
+    a.set_title(_title(result) + f"; law: {result.options.get('law', 'paper')}", fontsize=10)
     return _save(fig, path)
 
 

@@ -33,6 +33,9 @@ class SimulationResult:
     dhat: np.ndarray  # (n, 2) estimate used at t_k (u, z)
     dhat_dot: np.ndarray  # (n, 2) rho Proj{tau} (0 when not adapting)
     tau: np.ndarray  # (n, 2) tau_u, tau_z (equ-law1)
+    V: np.ndarray  # (n, 2) the Lyapunov functional of each field (docs/adaptation.md)
+    normaliser: np.ndarray  # (n, 2) what each estimate's drive was divided by (1 for the law as printed)
+    weights: dict  # b1, b2 of V
     U: dict  # field -> (n, N) command issued at t_k (physical, at the leaders)
     U_applied: dict  # field -> (n, N) the delayed held command acting at t_k
     error_ring: dict  # field -> (n, M) RMS over the ring of |u - ubar|
@@ -67,6 +70,8 @@ class SimulationResult:
         """
         e = self.error_total
         dh = self.dhat
+        V = self.V.sum(axis=1)
+        fin = V[np.isfinite(V)]
         return {
             "design": self.design_name,
             "design_digest": self.design_digest,
@@ -102,6 +107,17 @@ class SimulationResult:
             "adapt": bool(self.options["adaptive"]),
             "dhat_fixed": self.options["dhat"],
             "estimate": self.options["estimate"],
+            "law": self.options["law"],
+            "functional": self.options["functional"],
+            "scaling": self.options["scaling"],
+            "weights": dict(self.weights),
+            "initial_scale": float(self.options["initial_scale"]),
+            "initial_line": self.options["initial_line"],
+            "V_initial": float(V[0]) if V.size else None,
+            "V_final": float(fin[-1]) if fin.size else None,
+            "V_max": float(fin.max()) if fin.size else None,
+            "normaliser_max": float(np.nanmax(self.normaliser)) if np.any(np.isfinite(self.normaliser)) else None,
+            "dhat_dot_max": float(np.max(np.abs(self.dhat_dot))),
         }
 
     def to_dataset(self):
@@ -125,6 +141,8 @@ class SimulationResult:
             "Dh": (("t", "field"), self.dhat),
             "Dh_dot": (("t", "field"), self.dhat_dot),
             "tau": (("t", "field"), self.tau),
+            "V": (("t", "field"), self.V),
+            "normaliser": (("t", "field"), self.normaliser),
             "error_ring_u": (("t", "s"), self.error_ring["u"]),
             "error_ring_z": (("t", "s"), self.error_ring["z"]),
             "error_mean_u": (("t",), self.error_mean["u"]),
@@ -159,7 +177,9 @@ def _describe(ds) -> None:
         "U_x": "command Re U issued at t (leaders, ring M)", "U_y": "command Im U issued at t",
         "U_z": "command Z issued at t", "U_applied_x": "Re U(t - D) acting on ring M",
         "U_applied_y": "Im U(t - D) acting on ring M", "U_applied_z": "Z(t - D) acting on ring M",
-        "Dh": "delay estimate used at t", "Dh_dot": "rho Proj{tau} (equ-law1)", "tau": "tau(t) of each field",
+        "Dh": "delay estimate used at t", "Dh_dot": "rho Proj{tau / normaliser} (equ-law1)", "tau": "tau(t) of each field",
+        "V": "Lyapunov functional V of each field (docs/adaptation.md)",
+        "normaliser": "what each estimate's drive tau was divided by: 1 + N (normalised law) or 1 (as printed)",
         "error_ring_u": "RMS over the ring of |u - ubar|", "error_ring_z": "RMS over the ring of |z - zbar|",
         "error_mean_u": "mean over agents of |u - ubar|", "error_mean_z": "mean over agents of |z - zbar|",
         "error_l2_u": "sqrt(int int |u - ubar|^2 dtheta ds)", "error_l2_z": "sqrt(int int |z - zbar|^2 dtheta ds)",

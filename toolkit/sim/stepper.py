@@ -1,10 +1,17 @@
 """The controller step the simulator calls at every sample: the compiled C (toolkit.codegen, built
 once per design into the cache) or, without a C compiler, the uncompiled CasADi Function, with
 numpy buffers bound once (`Function.buffer()`, CASADI-NOTES: the call then costs what the C
-costs)."""
+costs).
+
+The step is the normalised law's (it measures V and the normaliser 1 + N), of the design as the
+controller sees it (`controller_design`): what a run varies and the controller never reads (the
+true delay, the initial estimate, [simulation], the law) is left out of it, so one compiled step
+serves every run of a design.  The simulator applies the run's update law itself, with the
+step's own function (`toolkit.control.update.update_estimate`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import casadi as ca
@@ -12,20 +19,46 @@ import numpy as np
 
 from ..codegen.library import compiled_controller
 from ..control.controller import Controller
-from ..control.evaluate import StepOutput, check_finite
+from ..control.evaluate import StepOutput, step_output
 from ..exceptions import CompilerWarning
-from ..model.design import Design
+from ..model.design import DelaySpec, Design, SimulationSpec
+from ..proof.normalizer import normalizer_weights
 
-__all__ = ["BoundStep", "step_function"]
+__all__ = ["BoundStep", "controller_design", "step_function"]
 
 
-def step_function(design: Design, kernels: str, compiled: bool = True) -> tuple[ca.Function, str]:
-    """The controller step of a design and how it runs.
+def controller_design(design: Design) -> Design:
+    """The design as the simulator's controller step sees it: delay.true and
+    delay.initial_estimate at delay.lower, [simulation] fixed, and the normalised law (its step
+    measures V; the run's own law is applied by the simulator).
 
     Parameters
     ----------
     design : Design
-        The design (its [simulation] table does not enter the controller).
+        The design of a run.
+
+    Returns
+    -------
+    Design
+        The same controller (grid, fields, bounds, rho, estimate, functional, scaling) with what
+        it does not read normalised: its digest keys the compiled step.
+    """
+    dl = design.delay
+    ts = min(dl.lower, 1.0)
+    return design.replace(
+        delay=DelaySpec(true=dl.lower, lower=dl.lower, upper=dl.upper, initial_estimate=dl.lower),
+        simulation=SimulationSpec(t_end=1.0, sample_time=ts),
+        adaptation=dataclasses.replace(design.adaptation, law="normalized"),
+    )
+
+
+def step_function(design: Design, kernels: str, compiled: bool = True) -> tuple[ca.Function, str]:
+    """The controller step of a design (`controller_design`) and how it runs.
+
+    Parameters
+    ----------
+    design : Design
+        The design (its true delay, initial estimate, law and [simulation] table do not enter).
     kernels : {"network", "continuum"}
         The kernel family.
     compiled : bool
@@ -36,13 +69,14 @@ def step_function(design: Design, kernels: str, compiled: bool = True) -> tuple[
     (casadi.Function, str)
         The Function `controller_step`, and "compiled" or "mx" (the uncompiled graph).
     """
+    cd = controller_design(design)
     if compiled:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            fn = compiled_controller(design, kernels=kernels)
+            fn = compiled_controller(cd, kernels=kernels)
         fell_back = any(issubclass(w.category, CompilerWarning) for w in caught)
         return fn, "mx" if fell_back else "compiled"
-    return Controller(design, kernels=kernels).function("step"), "mx"
+    return Controller(cd, kernels=kernels, weights=normalizer_weights(cd)).function("step"), "mx"
 
 
 class BoundStep:
@@ -75,19 +109,12 @@ class BoundStep:
 
     def __call__(self, pos_u, pos_z, vt_u, vt_z, dhat, Ts) -> StepOutput:
         """One step: positions (M x N; complex u, real z), actuator modes (K x N, complex),
-        dhat[2], Ts -> `StepOutput` (copies); NumericalOverflow if anything is not finite."""
+        dhat[2], Ts -> `StepOutput` (copies; with V and the normaliser for a normalised step);
+        NumericalOverflow if anything is not finite."""
         x, y, z, ur, ui, zr, zi, dh, ts = self.ins
         x[:], y[:], z[:] = pos_u.real, pos_u.imag, pos_z.real
         ur[:], ui[:], zr[:], zi[:] = vt_u.real, vt_u.imag, vt_z.real, vt_z.imag
         dh[:, 0] = dhat
         ts[0, 0] = Ts
         self.trigger()
-        o = self.outs
-        out = StepOutput(
-            U={"u": o[0] + 1j * o[1], "z": o[2].copy()},
-            Phi={"u": o[3] + 1j * o[4], "z": o[5] + 1j * o[6]},
-            tau={"u": float(o[7][0]), "z": float(o[7][1])},
-            dhat_next={"u": float(o[8][0]), "z": float(o[8][1])},
-        )
-        check_finite({"U": out.U, "Phi": out.Phi, "tau": out.tau, "dhat_next": out.dhat_next})
-        return out
+        return step_output(self.outs)

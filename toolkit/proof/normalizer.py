@@ -1,0 +1,58 @@
+"""The weights b1, b2 of the normalised update law (docs/adaptation.md): the optimum of the gains
+layer (`gain_optimum`, the b1, b2 of `formation gains`), computed from the design, never typed in,
+and cached by what they depend on (rho, [D_lo, D_hi], each field's lam', the series tolerance and
+the [conditions] overrides: not the true delay, the initial estimate, the grid or [simulation])."""
+
+from __future__ import annotations
+
+import json
+
+from ..control.functional import NormalizerWeights
+from ..model.design import Design
+from .gains import gain_optimum
+
+__all__ = ["normalizer_weights", "weights_key"]
+
+_CACHE: dict[str, NormalizerWeights] = {}
+
+
+def weights_key(design: Design) -> str:
+    """The part of the design the weights depend on, as canonical JSON (the cache key).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    str
+        JSON of rho, delay.lower, delay.upper, each field's lam' (re, im), grid.tolerance and
+        the [conditions] overrides.
+    """
+    d = design.delay
+    lam = {f.name: [complex(f.lam_prime).real, complex(f.lam_prime).imag] for f in design.fields}
+    cond = {k: getattr(design.conditions, k) for k in ("L1", "R1", "R2")}
+    parts = {"rho": design.adaptation.rho, "lower": d.lower, "upper": d.upper, "lam_prime": lam,
+             "tolerance": design.grid.tolerance, "conditions": cond}
+    return json.dumps(parts, sort_keys=True)
+
+
+def normalizer_weights(design: Design) -> NormalizerWeights:
+    """b1, b2 of the Lyapunov functional V1 (equ-6-V-adp) at the optimum of M1 (`formation gains`).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    NormalizerWeights
+        b1, b2 (computed once per `weights_key`, a few seconds: the kernel norms dominate).
+    """
+    key = weights_key(design)
+    if key not in _CACHE:
+        c = gain_optimum(design).constants
+        _CACHE[key] = NormalizerWeights(float(c.b1), float(c.b2))
+    return _CACHE[key]
