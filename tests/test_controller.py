@@ -18,6 +18,7 @@ from toolkit.exceptions import NumericalOverflow
 from toolkit.kernels.transform import ExpSum, forward_transport
 from toolkit.model.loader import parse_design
 from toolkit.model.network import from_angular_modes, to_angular_modes
+from toolkit.proof.normalizer import normalizer_weights
 
 
 @pytest.fixture(scope="module", params=[("lam10-delay2", "network"), ("complex-spiral", "network"),
@@ -238,7 +239,7 @@ def test_projection_at_both_bounds():
 
 def test_update_law_stays_inside_bounds():
     d = load("lam10-delay2")
-    ctrl = Controller(d, "network")
+    ctrl = Controller(d, "network", weights=normalizer_weights(d))  # the default law: normalised
     pos, vt = _consistent_data(ctrl, "u", seed=7, scale=0.5)
     _, vz = _consistent_data(ctrl, "z", seed=8, scale=0.5)
     lo, hi = d.delay.lower, d.delay.upper

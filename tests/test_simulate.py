@@ -36,6 +36,7 @@ initial_estimate = 0.3
 [adaptation]
 rho = {rho}
 estimate = "{estimate}"
+law = "paper"
 [u]
 lam = {lam}
 beta = 0.5

@@ -6,6 +6,7 @@ file, output directory, compiler), one line on stderr and no traceback (docs/cli
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
@@ -15,6 +16,7 @@ from ..codegen.functions import FUNCTIONS
 from ..codegen.writer import DEFAULT_OPT, STRICT_FLAGS, generate
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import CodegenError, ToolkitError
+from ..model.design import LAWS
 from .common import fail, read_design
 
 __all__ = ["codegen"]
@@ -43,6 +45,8 @@ def _size(nbytes: int) -> str:
     "(control_law); gains: the law's gains at Dh (controller_gains); law_gains: the law from those "
     "gains (control_law_gains); law_fixed: the law with gains at delay.initial_estimate (control_law_fixed).",
 )
+@click.option("--law", type=click.Choice(LAWS), default=None,
+              help="The update law of the step (default: the design's adaptation.law; docs/adaptation.md).")
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
 @click.option(
     "--opt",
@@ -53,7 +57,7 @@ def _size(nbytes: int) -> str:
 )
 @click.option("--no-build", is_flag=True, help="Write the sources only; do not compile.")
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
-def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
+def codegen(design_path, out_dir, kernels, function, law, cc, opt, no_build, force):
     """Generate C for one controller step of DESIGN into DIR, and build it.
 
     DIR receives controller_step.c/.h (CasADi), a wrapper unit, a Makefile, main.c (benchmark),
@@ -61,6 +65,8 @@ def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
     regenerated or rebuilt.
     """
     design = read_design(design_path)
+    if law is not None:
+        design = design.replace(adaptation=dataclasses.replace(design.adaptation, law=law))
     try:
         if not no_build:
             find_compiler(cc)

@@ -28,6 +28,11 @@ __all__ = ["simulate"]
 @click.option("--kernels", default="network", show_default=True, help="network (network-exact) or continuum.")
 @click.option("--hold", default="foh", show_default=True, help="foh (first-order hold) or zoh.")
 @click.option("--estimate", default=None, help="shared or separate delay estimates for u and z (default: the design's).")
+@click.option("--law", default=None, help="The update law: normalized or paper (default: the design's adaptation.law).")
+@click.option("--initial-scale", type=float, default=1.0, show_default=True,
+              help="Scale r of the initial deviation: followers at target + r (initial - target).")
+@click.option("--initial-line", default="zero", show_default=True,
+              help="zero (nothing commanded before t = 0) or hold (the line holds r (g_initial - g)).")
 @click.option("--no-adapt", is_flag=True, help="Freeze Dh at its initial value (no update law).")
 @click.option("--dhat", type=float, default=None, help="Freeze Dh at this value (the mismatch study).")
 @click.option("--t-end", type=float, default=None, help="Simulated time [s] (default: the design's).")
@@ -38,12 +43,13 @@ __all__ = ["simulate"]
 @click.option("--no-compare", is_flag=True, help="Skip the companion run with Dh fixed at its initial value.")
 @click.option("--no-figures", is_flag=True, help="Write the data only.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def simulate(design, out_dir, backend, kernels, hold, estimate, no_adapt, dhat, t_end, sample_time,
-             output_interval, divergence_factor, no_compare, no_figures, quiet):
+def simulate(design, out_dir, backend, kernels, hold, estimate, law, initial_scale, initial_line, no_adapt, dhat, t_end,
+             sample_time, output_interval, divergence_factor, no_compare, no_figures, quiet):
     """Simulate DESIGN's agent network under the delay-adaptive controller and write the trajectory
     (netCDF), summary.json and the figures of Section 6 into DIR."""
     options = SimulationOptions(
-        backend=backend, kernels=kernels, hold=hold, adapt=not no_adapt, dhat=dhat, estimate=estimate,
+        backend=backend, kernels=kernels, hold=hold, adapt=not no_adapt, dhat=dhat, estimate=estimate, law=law,
+        initial_scale=initial_scale, initial_line=initial_line,
         t_end=t_end, sample_time=sample_time, output_interval=output_interval, divergence_factor=divergence_factor,
     )
     d = read_design(design)
@@ -93,6 +99,8 @@ def _report(summary: dict, out_dir) -> None:
         f"..{fmt(summary['dhat_max'])}); L2 error {fmt(summary['error_initial'])} -> {fmt(summary['error_final'])}"
         f"; wall {summary['wall_time_s']:.1f} s ({summary['backend']}, {summary['kernels']} kernels)"
     )
+    click.echo(f"  update law {summary['law']}: V {fmt(summary['V_initial'])} -> {fmt(summary['V_final'])}, "
+               f"max |Dh'| {fmt(summary['dhat_dot_max'])}")
     comp = summary.get("companion")
     if comp:
         click.echo(

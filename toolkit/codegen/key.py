@@ -47,7 +47,18 @@ def _module_path(name: str) -> Path | None:
 
 def source_files() -> list[Path]:
     """Every toolkit module that builds the generated graph: toolkit.codegen.functions and what it
-    imports, transitively.  Its digest is part of the key, so editing the graph regenerates the C."""
+    imports, transitively (the proof's modules too: the normalised law's weights come from them).
+    Its digest is part of the key, so editing the graph regenerates the C.  The import graph is
+    read once per process (the files' bytes are hashed at every key)."""
+    if not _SOURCES:
+        _SOURCES.extend(_import_closure())
+    return list(_SOURCES)
+
+
+_SOURCES: list[Path] = []
+
+
+def _import_closure() -> list[Path]:
     seen: dict[str, Path] = {}
     todo = ["toolkit.codegen.functions"]
     while todo:

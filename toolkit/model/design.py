@@ -14,7 +14,7 @@ Schema (docs/design-files.md has the full table)::
     [u.initial], [z.initial]   the same keys: the formation the agents start from
     [grid]        M, N, tolerance, optional actuator_nodes (default M)
     [simulation]  t_end, sample_time
-    [conditions]  optional overrides of the proof's constants: L1, R1, R2
+    [conditions]  optional overrides of the proof's constants: L1, R1, R2; of the normaliser's b1, b2
 """
 
 from __future__ import annotations
@@ -154,11 +154,14 @@ class SimulationSpec:
 
 @dataclass(frozen=True)
 class ConditionsSpec:
-    """Optional overrides of the proof's constants (None: computed from the kernels)."""
+    """Optional overrides of the proof's constants (None: computed from the kernels), and of the
+    normalised update law's weights b1, b2 (None: the gains optimum; research only, docs/adaptation.md)."""
 
     L1: float | None = None
     R1: float | None = None
     R2: float | None = None
+    b1: float | None = None
+    b2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -277,6 +280,10 @@ def validate(d: Design) -> None:
         v = getattr(d.conditions, k)
         if v is not None:
             _positive(v, f"conditions.{k}")
+    for k in ("b1", "b2"):
+        v = getattr(d.conditions, k)
+        if v is not None and not v >= 0:
+            raise DesignError(f"conditions.{k}", f"must be >= 0, got {v}")
 
     for fs in d.fields:
         for when, params in (("", fs.target), (".initial", fs.initial)):

@@ -184,7 +184,7 @@ def parse_design(doc: dict, source: str = "") -> Design:
 
     conditions = ConditionsSpec()
     if "conditions" in doc:
-        c = _table(doc, "conditions", set(), {"L1", "R1", "R2"})
+        c = _table(doc, "conditions", set(), {"L1", "R1", "R2", "b1", "b2"})
         conditions = ConditionsSpec(**{k: _real(v, f"conditions.{k}") for k, v in c.items()})
 
     design = Design(

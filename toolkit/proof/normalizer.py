@@ -10,10 +10,11 @@ import json
 from ..control.functional import NormalizerWeights
 from ..model.design import Design
 from .gains import gain_optimum
+from .roa import Optimum
 
-__all__ = ["normalizer_weights", "weights_key"]
+__all__ = ["certified_optimum", "normalizer_weights", "remember_optimum", "weights_key"]
 
-_CACHE: dict[str, NormalizerWeights] = {}
+_CACHE: dict[str, Optimum] = {}
 
 
 def weights_key(design: Design) -> str:
@@ -32,7 +33,7 @@ def weights_key(design: Design) -> str:
     """
     d = design.delay
     lam = {f.name: [complex(f.lam_prime).real, complex(f.lam_prime).imag] for f in design.fields}
-    cond = {k: getattr(design.conditions, k) for k in ("L1", "R1", "R2")}
+    cond = {k: getattr(design.conditions, k) for k in ("L1", "R1", "R2", "b1", "b2")}
     parts = {"rho": design.adaptation.rho, "lower": d.lower, "upper": d.upper, "lam_prime": lam,
              "tolerance": design.grid.tolerance, "conditions": cond}
     return json.dumps(parts, sort_keys=True)
@@ -49,10 +50,44 @@ def normalizer_weights(design: Design) -> NormalizerWeights:
     Returns
     -------
     NormalizerWeights
-        b1, b2 (computed once per `weights_key`, a few seconds: the kernel norms dominate).
+        b1, b2 (computed once per `weights_key`, a few seconds: the kernel norms dominate); a
+        design's [conditions] b1, b2 replace them (research: N = int int (1+s)|h|^2 is b1 = b2 = 0).
+    """
+    over = design.conditions
+    if over.b1 is not None and over.b2 is not None:
+        return NormalizerWeights(over.b1, over.b2)
+    c = certified_optimum(design).constants
+    return NormalizerWeights(float(c.b1 if over.b1 is None else over.b1), float(c.b2 if over.b2 is None else over.b2))
+
+
+def certified_optimum(design: Design) -> Optimum:
+    """The gains optimum (`gain_optimum`: b1, b2, eps1 and M1, the certified region), cached by
+    `weights_key`.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    Optimum
+        As `toolkit.proof.gains.gain_optimum` returns it.
     """
     key = weights_key(design)
     if key not in _CACHE:
-        c = gain_optimum(design).constants
-        _CACHE[key] = NormalizerWeights(float(c.b1), float(c.b2))
+        _CACHE[key] = gain_optimum(design)
     return _CACHE[key]
+
+
+def remember_optimum(design: Design, optimum: Optimum) -> None:
+    """Take a gains optimum computed elsewhere (a process pool's parent) as this design's.
+
+    Parameters
+    ----------
+    design : Design
+        The design it was computed for.
+    optimum : Optimum
+        `certified_optimum(design)` of that process.
+    """
+    _CACHE.setdefault(weights_key(design), optimum)

@@ -50,7 +50,7 @@ from .plant import make_backend
 from .result import SimulationResult
 from .stepper import BoundStep, step_function
 
-__all__ = ["SNAPSHOT_TIMES", "TRACKED_RINGS", "mass_matrices", "run_scenario", "simulate"]
+__all__ = ["SNAPSHOT_TIMES", "TRACKED_RINGS", "initial_state", "mass_matrices", "run_scenario", "simulate"]
 
 #: The paper's snapshot times (Figure fig:6-formation) and tracked rings i (1-based, fig:6-error).
 SNAPSHOT_TIMES = (0.0, 0.09, 0.2, 2.0, 4.0, 40.0)
@@ -87,7 +87,7 @@ def _frame_indices(n_steps: int, Ts: float, interval: float | None) -> set[int]:
     return idx
 
 
-def simulate(design: Design, options: SimulationOptions | None = None, progress=None) -> SimulationResult:
+def simulate(design: Design, options: SimulationOptions | None = None, progress=None, monitor=None) -> SimulationResult:
     """Run the sampled-data closed loop on the agent network (module docstring).
 
     Parameters
@@ -99,6 +99,10 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         backend with network-exact kernels and the compiled controller.
     progress : callable, optional
         progress(k, n_steps), called after every sample.
+    monitor : callable, optional
+        monitor(k, t, positions, vartheta, dhat, step) after every controller step: the measured
+        state (field -> (M, N) positions, (K, N) actuator modes), the estimates used and the
+        `StepOutput` (tests and studies of the update law).
 
     Returns
     -------
@@ -129,9 +133,7 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     plant = make_backend(options.backend, networks, **kw)
     r = float(options.initial_scale)
     for fs in d.fields:
-        target = nets[fs.name].formation
-        start = target + r * (nets[fs.name].physical(network_formation(fs.initial, M, N)) - target)
-        plant.set_positions(fs.name, start[1:-1])
+        plant.set_positions(fs.name, _start(fs, nets[fs.name], r)[1:-1])
 
     # one compiled step per design, whatever its true delay, initial estimate, law, t_end or Ts
     fn, kind = step_function(d, options.kernels, options.compiled)
@@ -162,8 +164,8 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     e_ring = {f: np.zeros((n, M)) for f in FIELDS}
     e_mean = {f: np.zeros(n) for f in FIELDS}
     e_l2 = {f: np.zeros(n) for f in FIELDS}
-    diag = {k: np.full((n, 2), np.nan) for k in ("h_norm2", "h_weighted_norm2", "h0_norm2", "tau", "p1_forms", "phi_check")} \
-        if options.diagnostics else None
+    keys = ("h_norm2", "h_weighted_norm2", "h0_norm2", "tau", "p1_forms", "phi_check")
+    diag = {k: np.full((n, 2), np.nan) for k in keys} if options.diagnostics else None
     frame_idx = _frame_indices(n_steps, Ts, options.output_interval)
     frames_t, frames = [], {"x": [], "y": [], "z": []}
     errors = _Errors(M, N)
@@ -206,6 +208,9 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         if emax > bound:
             diverged, diverged_at = True, t
             message = f"tracking error {emax:.3g} exceeds the divergence bound {bound:.3g} at t = {t:.6g} s"
+        elif options.stop_ratio is not None and k > 0 and _total(e_l2, k) <= options.stop_ratio * _total(e_l2, 0):
+            message = f"regulated: the error fell below {options.stop_ratio:g} times its initial value at t = {t:.6g} s"
+            break
         vt = {f: line.actuator_state(f"Phi_{f}", t, D, K) for f in FIELDS}
         try:
             out = step(pos["u"], pos["z"], vt["u"], vt["z"], dhat, Ts)
@@ -225,6 +230,8 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             # after the push: the finer nodes in the last interval read the ramp towards Phi_k
             vt_d = {f: line.actuator_state(f"Phi_{f}", t, D, Kd) for f in FIELDS}
             _diagnose(diag, k, diag_ctrl, pos, vt_d, dhat, out, M0, M1)
+        if monitor is not None:
+            monitor(k, t, pos, vt, dhat.copy(), out)
         if adaptive:
             drive = np.full(2, tau_k.sum()) if shared else tau_k
             rates = [update_rate(dhat[i], drive[i], norm_k[i] if normalised else None, ad.rho, dl.lower, dl.upper)
@@ -268,6 +275,47 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         diagnostics=None if diag is None else {k: v[cut] for k, v in diag.items()},
     )
     return result
+
+
+def _total(e_l2: dict, k: int) -> float:
+    return math.hypot(e_l2["u"][k], e_l2["z"][k])
+
+
+def _start(fs, net, r: float) -> np.ndarray:
+    """The agents at t = 0: target + r (initial formation - target), M x N."""
+    target = net.formation
+    return target + r * (net.physical(network_formation(fs.initial, net.M, net.N)) - target)
+
+
+def initial_state(design: Design, options: SimulationOptions | None = None) -> tuple[dict, dict]:
+    """The measured state at t = 0 of a run: positions of every agent (leader rings included)
+    and the actuator state the line holds (before the first command).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    options : SimulationOptions, optional
+        Its initial_scale and initial_line (and kernels) are read.
+
+    Returns
+    -------
+    (dict, dict)
+        field -> (M, N) positions, field -> (K, N) vartheta in angular modes.
+    """
+    options = options or SimulationOptions()
+    d = prepare_design(design, options)
+    g, K = d.grid, d.grid.actuator_nodes - 1
+    nets = {net.name: net for net in field_networks(d)}
+    held = _held_command(d, nets, options.kernels, float(options.initial_scale))
+    hold = options.initial_line == "hold"
+    pos, vt = {}, {}
+    for fs in d.fields:
+        p = _start(fs, nets[fs.name], float(options.initial_scale)).astype(complex)
+        p[0], p[-1] = nets[fs.name].leader0, nets[fs.name].leader1 + (held[f"U_{fs.name}"] if hold else 0.0)
+        pos[fs.name] = p
+        vt[fs.name] = np.tile(held[f"Phi_{fs.name}"] if hold else np.zeros(g.N, complex), (K, 1))
+    return pos, vt
 
 
 def _held_command(design: Design, nets: dict, kernels: str, r: float) -> dict:

@@ -43,6 +43,8 @@ class SimulationOptions:
                  controller's (the delay line supplies vartheta there exactly), so that the
                  piecewise-linear quadrature of ||h||^2 resolves h between the controller's nodes
     divergence_factor    the divergence bound, see the module docstring
+    stop_ratio   stop early, "regulated", once the L2 error is at most this times its initial
+                 value (the region-of-attraction runs; default: run to t_end)
     rtol, atol   tolerances of the casadi and scipy backends
     compiled     use the compiled controller (toolkit.codegen) when available
     """
@@ -62,6 +64,7 @@ class SimulationOptions:
     diagnostics: bool = False
     diagnostic_refinement: int = 1
     divergence_factor: float = 1e6
+    stop_ratio: float | None = None
     rtol: float = 1e-10
     atol: float = 1e-12
     compiled: bool = True
@@ -108,6 +111,8 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
             raise SimulationError(key, f"must be a positive number, got {v}")
     if not (isinstance(options.diagnostic_refinement, int) and options.diagnostic_refinement >= 1):
         raise SimulationError("diagnostic_refinement", f"must be a positive integer, got {options.diagnostic_refinement!r}")
+    if options.stop_ratio is not None and not 0 < options.stop_ratio < 1:
+        raise SimulationError("stop_ratio", f"must lie in (0, 1), got {options.stop_ratio}")
     if not options.divergence_factor > 1:
         raise SimulationError("divergence_factor", f"must exceed 1, got {options.divergence_factor}")
     sim = design.simulation

@@ -24,6 +24,7 @@ __all__ = [
     "plot_delay_estimate",
     "plot_tracking_errors",
     "plot_l2_comparison",
+    "plot_roa",
 ]
 
 FIGURES = ("formation.png", "control.png", "delay_estimate.png", "tracking_errors.png", "l2_error.png")
@@ -177,3 +178,32 @@ def make_figures(result, companion, out_dir) -> list[Path]:
         plot_tracking_errors(result, out / names["errors"]),
         plot_l2_comparison(result, companion, out / names["l2"]),
     ]
+
+
+def plot_roa(report: dict, path: Path) -> Path:
+    """The empirical region of attraction (`formation roa`): every run over (r, D), regulated
+    (o), not regulated (s) or diverged (x), one panel per law, the radius at each delay marked."""
+    laws = list(report["empirical"])
+    fig, axes = plt.subplots(1, len(laws), figsize=(6 * len(laws), 4.2), squeeze=False, sharey=True)
+    styles = {"regulated": ("o", "tab:green"), "not regulated": ("s", "tab:orange"), "diverged": ("x", "tab:red")}
+    for ax, law in zip(axes[0], laws):
+        entry = report["empirical"][law]
+        for run in entry["runs"]:
+            kind = "regulated" if run["regulated"] else ("diverged" if run["diverged"] else "not regulated")
+            marker, color = styles[kind]
+            ax.scatter(run["r"], run["D"], marker=marker, c=color, s=28)
+        for p in entry["per_delay"]:
+            if p["radius"] > 0:
+                ax.plot([p["radius"]], [p["D"]], "k|", markersize=18)
+        for kind, (marker, color) in styles.items():
+            ax.scatter([], [], marker=marker, c=color, label=kind)
+        ax.set_xscale("log")
+        ax.set_xlabel("scale r of the initial deviation")
+        radius = entry["radius"]
+        ax.set_title(f"{law}: radius {radius:.3g}{' (capped)' if entry['capped'] else ''}" if radius is not None else law,
+                     fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("true delay D [s]")
+    fig.suptitle(f"{report['design']}: empirical region of attraction (|: radius at each D)", fontsize=10)
+    return _save(fig, path)
