@@ -153,7 +153,10 @@ def row_sums(x: ca.MX) -> ca.MX:
 
 
 def projection(dhat, tau, lower: float, upper: float):
-    """Proj_[lower, upper]{tau} (equ-law2); works on numbers and CasADi expressions."""
+    """Proj_[lower, upper]{tau} (equ-law2); works on numbers and CasADi expressions (numbers by
+    Python's comparisons: the simulator calls it at every sample)."""
+    if isinstance(dhat, (int, float, np.floating)) and isinstance(tau, (int, float, np.floating)):
+        return 0.0 if (dhat <= lower and tau < 0) or (dhat >= upper and tau > 0) else float(tau)
     at_lower = ca.logic_and(dhat <= lower, tau < 0)
     at_upper = ca.logic_and(dhat >= upper, tau > 0)
     return ca.if_else(ca.logic_or(at_lower, at_upper), 0.0, tau)

@@ -25,7 +25,7 @@ FFT order (`numpy.fft.fftfreq(N, 1/N)`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sps
@@ -63,9 +63,17 @@ def angular_eigenvalues(N: int) -> np.ndarray:
     return (2.0 - 2.0 * np.cos(angular_modes(N) * h_theta)) / h_theta**2
 
 
+@lru_cache(maxsize=16)
+def _phase_cached(N: int) -> np.ndarray:
+    out = np.where(angular_modes(N) % 2 == 0, 1.0, -1.0)
+    out.setflags(write=False)
+    return out
+
+
 def _phase(N: int) -> np.ndarray:
-    # exp(-j n pi) = (-1)^n: the grid starts at theta = -pi, not 0.
-    return np.where(angular_modes(N) % 2 == 0, 1.0, -1.0)
+    # exp(-j n pi) = (-1)^n: the grid starts at theta = -pi, not 0 (computed once per N: the
+    # simulator converts at every sample)
+    return _phase_cached(N)
 
 
 def to_angular_modes(values, axis: int = -1) -> np.ndarray:

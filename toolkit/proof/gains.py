@@ -125,23 +125,8 @@ def _chain(design, norms: ProofConstants) -> tuple[ChainInputs, ConditionSet]:
 
 
 def gain_optimum(design, margin: float = DEFAULT_MARGIN, norms: ProofConstants | None = None) -> Optimum:
-    """The optimum of M1 over (b1, b2, eps1) alone (`GainsReport.optimum`, without the rest of the
-    report).
-
-    Parameters
-    ----------
-    design : Design
-        The validated design.
-    margin : float
-        Relative margin kept on every strict inequality of the optimisation.
-    norms : ProofConstants, optional
-        L1, R1, R2 computed beforehand (default: `toolkit.proof.norms.proof_constants(design)`).
-
-    Returns
-    -------
-    Optimum
-        b1, b2, eps1 and the constants at the optimum (`optimum.constants`).
-    """
+    """The optimum of M1 over (b1, b2, eps1) alone: `GainsReport.optimum` of `gains_report` with
+    the same arguments, without the rest of the report (the paper's bounds, the sigmas)."""
     inp, cs = _chain(design, norms or proof_constants(design))
     return optimise_M1(cs, inp, margin)
 

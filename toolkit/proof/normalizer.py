@@ -18,19 +18,9 @@ _CACHE: dict[str, Optimum] = {}
 
 
 def weights_key(design: Design) -> str:
-    """The part of the design the weights depend on, as canonical JSON (the cache key).
-
-    Parameters
-    ----------
-    design : Design
-        The design.
-
-    Returns
-    -------
-    str
-        JSON of rho, delay.lower, delay.upper, each field's lam' (re, im), grid.tolerance and
-        the [conditions] overrides.
-    """
+    """The part of the design the weights depend on, as canonical JSON (the cache key): rho,
+    delay.lower, delay.upper, each field's lam' (re, im), grid.tolerance and the [conditions]
+    overrides."""
     d = design.delay
     lam = {f.name: [complex(f.lam_prime).real, complex(f.lam_prime).imag] for f in design.fields}
     cond = {k: getattr(design.conditions, k) for k in ("L1", "R1", "R2", "b1", "b2")}
@@ -61,19 +51,8 @@ def normalizer_weights(design: Design) -> NormalizerWeights:
 
 
 def certified_optimum(design: Design) -> Optimum:
-    """The gains optimum (`gain_optimum`: b1, b2, eps1 and M1, the certified region), cached by
-    `weights_key`.
-
-    Parameters
-    ----------
-    design : Design
-        The design.
-
-    Returns
-    -------
-    Optimum
-        As `toolkit.proof.gains.gain_optimum` returns it.
-    """
+    """The gains optimum of the design (`gain_optimum`: b1, b2, eps1 and M1, the certified region),
+    cached by `weights_key`."""
     key = weights_key(design)
     if key not in _CACHE:
         _CACHE[key] = gain_optimum(design)
@@ -81,13 +60,6 @@ def certified_optimum(design: Design) -> Optimum:
 
 
 def remember_optimum(design: Design, optimum: Optimum) -> None:
-    """Take a gains optimum computed elsewhere (a process pool's parent) as this design's.
-
-    Parameters
-    ----------
-    design : Design
-        The design it was computed for.
-    optimum : Optimum
-        `certified_optimum(design)` of that process.
-    """
+    """Take a gains optimum computed elsewhere (`certified_optimum(design)` in a process pool's
+    parent) as this design's."""
     _CACHE.setdefault(weights_key(design), optimum)
