@@ -61,7 +61,8 @@ def _table(doc: dict) -> str:
     for r in doc["runs"]:
         name = r["design"] + (" " + ", ".join(f"{k} = {v}" for k, v in r["variant"].items()) if r["variant"] else "")
         roa = doc["radius"].get(r["design"], {}).get(r["law"]) if not r["variant"] else None
-        radius = "-" if roa is None else (f">= {roa['radius']:.3g} (capped)" if roa["capped"] else f"{roa['radius']:.3g}")
+        radius = "-" if roa is None or roa["radius"] is None else (
+            f">= {roa['radius']:.3g} (capped)" if roa["capped"] else f"{roa['radius']:.3g}" if roa["radius"] > 0 else "< 0.01")
         rows.append(
             f"| {name} ({_fmt(r['D'], 3)}, {_fmt(r['dhat_initial'], 3)}) | {r['law']} "
             f"| {_fmt(r['diverged_at'], 3) + ' s' if r['diverged'] else 'no'} "
@@ -71,19 +72,36 @@ def _table(doc: dict) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def _merge(new: dict) -> dict:
+    """new merged into the recorded docs/data/laws.json (runs by design, law and variant; radii by
+    design), written back."""
+    old = json.loads(DATA.read_text()) if DATA.exists() else {"runs": [], "radius": {}, "wall_s": 0.0}
+    key = lambda r: (r["design"], r["law"], json.dumps(r["variant"]))
+    done = {key(r) for r in new["runs"]}
+    runs = [r for r in old["runs"] if key(r) not in done] + new["runs"]
+    doc = {"runs": sorted(runs, key=lambda r: (r["design"], r["variant"] is not None, json.dumps(r["variant"]), r["law"])),
+           "radius": old["radius"] | new["radius"], "wall_s": old["wall_s"] + new["wall_s"]}
+    DATA.write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--designs", default=None)
     ap.add_argument("--no-roa", action="store_true")
+    ap.add_argument("--roa-only", action="store_true", help="with --designs: only the radii again")
     args = ap.parse_args()
     paths = sorted((ROOT / "designs").glob("*.toml"))
     if args.designs:
         paths = [p for p in paths if p.stem in args.designs.split(",")]
     t0 = time.perf_counter()
     tasks = [(str(p), law, None) for p in paths for law in ("paper", "normalized")]
-    tasks += [(str(ROOT / "designs" / "lam12-delay05.toml"), "normalized", c) for c in ({"functional": "H2"}, {"scaling": "V"})]
+    if any(p.stem == "lam12-delay05" for p in paths):
+        tasks += [(str(ROOT / "designs" / "lam12-delay05.toml"), "normalized", c) for c in ({"functional": "H2"}, {"scaling": "V"})]
     with ProcessPoolExecutor(2) as pool:
-        runs = list(pool.map(_run, tasks))
+        runs = list(pool.map(_run, tasks)) if not args.roa_only else []
+    if runs:
+        _merge({"runs": runs, "radius": {}, "wall_s": time.perf_counter() - t0})
     radius = {}
     if not args.no_roa:
         for p in paths:
@@ -92,8 +110,8 @@ def main() -> None:
                                      for law, e in rep["empirical"].items()}
             radius[rep["design"]]["known_delay"] = rep["delays"][0]
             print(rep["design"], {k: v for k, v in radius[rep["design"]].items()}, flush=True)
-    doc = {"runs": runs, "radius": radius, "wall_s": time.perf_counter() - t0}
-    DATA.write_text(json.dumps(doc, indent=1) + "\n")
+            _merge({"runs": [], "radius": {rep["design"]: radius[rep["design"]]}, "wall_s": 0.0})
+    doc = _merge({"runs": [], "radius": {}, "wall_s": 0.0})
     text = DOC.read_text()
     block = f"{BEGIN}\n{_table(doc)}{END}"
     DOC.write_text(re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: block, text, flags=re.DOTALL)

@@ -4,8 +4,9 @@ beside the proof's Omega(0) = Psi1(0) at that r and the certified M1.
 
 A run at scale r: the followers start at target + r (initial formation - target), the actuator
 line holds the pre-switch command r (g_initial - g) (`initial_line = "hold"`), the true delay is
-D with Ts = D/K (the actuator grid aligned with the samples, so that the runs test the update law
-and not the quadrature, docs/simulation.md section 2).  It regulates when it does not diverge and
+D with Ts = Ts_design D / D_design: the design's ratio of D/K to Ts kept at every delay (Ts = D/K
+for the aligned designs, where the runs test the update law and not the quadrature,
+docs/simulation.md section 2; a design sampled off the grid stays off it by the same ratio).  It regulates when it does not diverge and
 its error falls to `STOP` times its initial value within t_end (the run stops there).  Search: the
 scan `GRID` (r = 1 is the design's own start), then a bisection on the lattice r_s STEP^j between
 the largest regulating r_s of the scan and the next scanned r, so that the result brackets its
@@ -37,7 +38,7 @@ from .loop import initial_state, simulate
 from .options import SimulationOptions
 from .stepper import step_function
 
-__all__ = ["CAP", "GRID", "STEP", "STOP", "EmpiricalRoa", "empirical_roa", "roa_delays"]
+__all__ = ["CAP", "GRID", "STEP", "STOP", "EmpiricalRoa", "empirical_roa", "roa_delays", "sample_time"]
 
 GRID = (0.01, 0.1, 1.0, 10.0, 100.0)
 STEP = 1.05
@@ -70,10 +71,28 @@ def _run_design(design: Design, D: float) -> Design:
     return design.replace(delay=DelaySpec(D, design.delay.lower, design.delay.upper, design.delay.initial_estimate))
 
 
+def sample_time(design: Design, D: float) -> float:
+    """Ts at the true delay D: the design's sample time scaled by D / delay.true (its ratio of the
+    actuator grid's step D/K to Ts kept).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    D : float
+        The true delay of a run.
+
+    Returns
+    -------
+    float
+        simulation.sample_time D / delay.true.
+    """
+    return design.simulation.sample_time * D / design.delay.true
+
+
 def _options(design: Design, law: str, D: float, r: float, t_end: float, known: bool, how=("network", True)) -> SimulationOptions:
-    K = design.grid.actuator_nodes - 1
     return SimulationOptions(
-        law=law, initial_scale=r, initial_line="hold", t_end=t_end, sample_time=D / K, stop_ratio=STOP,
+        law=law, initial_scale=r, initial_line="hold", t_end=t_end, sample_time=sample_time(design, D), stop_ratio=STOP,
         output_interval=t_end, dhat=D if known else None, kernels=how[0], compiled=how[1],
     )
 
@@ -88,7 +107,7 @@ def run_once(design: Design, law: str, D: float, r: float, t_end: float, known: 
     law : {"paper", "normalized"}
         The update law.
     D : float
-        The true delay (Ts = D/K).
+        The true delay (Ts: `sample_time`).
     r : float
         The scale of the initial deviation.
     t_end : float
@@ -260,7 +279,8 @@ def _report(design, laws, Ds, searches, checks, optimum, t_end, workers, how, wa
         cand = [p for p in per if p["D"] in usable]
         worst = min(cand, key=lambda p: p["radius"]) if cand else None
         entry = {"radius": None, "capped": None, "delay": None, "omega0": None, "log10_omega0": None,
-                 "omega0_over_M1": None, "monotone": all(p["monotone"] for p in per), "per_delay": per, "runs": runs}
+                 "omega0_over_M1": None, "log10_omega0_over_M1": None, "monotone": all(p["monotone"] for p in per),
+                 "per_delay": per, "runs": runs}
         if worst is not None:
             r, D = worst["radius"], worst["D"]
             omega = (D - design.delay.initial_estimate) ** 2  # Psi1 at r = 0: the state is zero
@@ -271,7 +291,7 @@ def _report(design, laws, Ds, searches, checks, optimum, t_end, workers, how, wa
                          omega0_over_M1=omega / opt.M1 if opt.M1 > 0 else math.inf,
                          log10_omega0_over_M1=(math.log10(omega) - opt.log10_M1) if opt.log10_M1 is not None else None)
         empirical[law] = entry
-    delays = [{"D": D, "sample_time": D / (design.grid.actuator_nodes - 1), "known_delay_regulates": checks[D]["regulated"],
+    delays = [{"D": D, "sample_time": sample_time(design, D), "known_delay_regulates": checks[D]["regulated"],
                "known_delay_ratio": checks[D]["ratio"], "used": D in usable} for D in Ds]
     certified = {"M1": opt.M1, "log10_M1": opt.log10_M1,
                  "norm": "Psi1 of Theorem 1 on the network (toolkit.proof.psi1), the discrete norms of docs/adaptation.md"}
