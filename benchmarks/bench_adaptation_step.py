@@ -4,17 +4,20 @@ baseline, measured in the same process), called from Python through pre-bound bu
 
     python benchmarks/bench_adaptation_step.py [designs/lam12-delay05.toml]
 
-Prints microseconds per call (best of five batches) and the ratio to the printed law's step.
+Prints microseconds per call, wall (best of seven batches of about 0.3 s) and CPU time of this
+process (best batch: the machine is shared, and the CPU time moves less with the other jobs),
+and the ratio to the printed law's step.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import time
 from pathlib import Path
 
 import numpy as np
-from timing import best_time
 
 from toolkit.codegen.library import compiled_controller
 from toolkit.model.loader import load_design
@@ -42,9 +45,28 @@ def main() -> None:
     for name, changes in variants.items():
         d = base.replace(adaptation=dataclasses.replace(base.adaptation, **changes))
         step = BoundStep(compiled_controller(d), g.M, g.N, K)
-        times[name] = best_time(lambda step=step: step(pos_u, pos_z, vt, vt, dhat, ts))
-    for name, t in times.items():
-        print(f"{name:15s} {t * 1e6:8.1f} us per call   x{t / times['paper']:.2f} the printed law's step")
+        times[name] = _best(lambda step=step: step(pos_u, pos_z, vt, vt, dhat, ts))
+    print(f"{base.name}: {g.M} x {g.N}, K = {K}; load average {os.getloadavg()[0]:.2f}")
+    for name, (wall, cpu) in times.items():
+        print(f"{name:15s} wall {wall * 1e6:8.1f} us, cpu {cpu * 1e6:8.1f} us per call   "
+              f"x{wall / times['paper'][0]:.2f} (wall), x{cpu / times['paper'][1]:.2f} (cpu) the printed law's step")
+
+
+def _best(fn, batch: float = 0.3, batches: int = 7) -> tuple[float, float]:
+    """(wall, cpu) seconds per call: the best of `batches` batches of about `batch` seconds."""
+    fn()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < batch:
+        fn()
+        n += 1
+    best = (float("inf"), float("inf"))
+    for _ in range(batches):
+        w0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(n):
+            fn()
+        w, c = (time.perf_counter() - w0) / n, (time.process_time() - c0) / n
+        best = (min(best[0], w), min(best[1], c))
+    return best
 
 
 if __name__ == "__main__":

@@ -40,12 +40,15 @@ def main() -> None:
     t0 = time.perf_counter()
     step_function(design, "network")
     t_compile = time.perf_counter() - t0
+    c0 = time.process_time()
     base = simulate(design, SimulationOptions(law="normalized", output_interval=design.simulation.t_end))
+    base_cpu = time.process_time() - c0
     per_sample = base.loop_time_s / base.t.size
     print(f"design {design.name}: {design.grid.M} x {design.grid.N}, K = {design.grid.actuator_nodes - 1}; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(f"compiled step: {t_compile:.1f} s (0 when cached)")
-    print(f"baseline, one serial run: {base.t.size} samples in {base.loop_time_s:.2f} s = {per_sample * 1e3:.2f} ms per sample")
+    print(f"baseline, one serial run: {base.t.size} samples in {base.loop_time_s:.2f} s = {per_sample * 1e3:.2f} ms per sample "
+          f"(CPU {base_cpu / base.t.size * 1e3:.2f} ms per sample)")
 
     t0 = time.perf_counter()
     report = empirical_roa(design, delays=args.delays, workers=args.workers).to_dict()
@@ -53,11 +56,14 @@ def main() -> None:
     runs = [r for e in report["empirical"].values() for r in e["runs"]]
     samples = sum(r["samples"] for r in runs)
     busy = sum(r["wall_s"] for r in runs)
+    cpu = sum(r["cpu_s"] for r in runs)
     workers = report["settings"]["workers"]
     print(f"formation roa: {len(runs)} runs (+ {len(report['delays'])} known-delay checks), {samples} samples, "
           f"wall {wall:.1f} s on {workers} processes   target <= 60 s")
     print(f"  per sample {wall * workers / samples * 1e3:.2f} ms (x{wall * workers / samples / per_sample:.2f} the serial "
           f"baseline); sum of the runs' walls {busy:.1f} s, parallel speed-up x{busy / wall:.2f}")
+    print(f"  CPU time of the runs {cpu:.1f} s: on {workers} idle cores that is {cpu / workers:.1f} s of wall "
+          f"(the pool's parent and the known-delay checks aside)")
     for law, e in report["empirical"].items():
         print(f"  {law}: radius {e['radius']:.4g}{' (capped)' if e['capped'] else ''} at D = {e['delay']}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")

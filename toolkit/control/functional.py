@@ -36,7 +36,7 @@ import numpy as np
 from ..kernels.network_exact import NetworkKernels
 from ..numerics.cx import Cx
 from .field import FieldLaw
-from .operators import const, mass_matrix
+from .operators import dense_as_sparse, mass_matrix
 from .update import row_sums
 
 __all__ = [
@@ -184,15 +184,15 @@ def field_functional(law: FieldLaw, rings: Cx, theta_rows: Cx, tail: dict, dhat,
     h2 = functional == "H2"
     m, K = law.M - 2, law.K
     sq = ca.DM(np.arange(1, m + 1) / (law.M - 1)).T  # s of the interior rings, 1 x m
-    T = ring_transformation(law)
-    w = rings @ const(T.T)
+    # sparse constants: T is lower triangular, the stencil tridiagonal, h(0) enters the last ring
+    w = rings @ dense_as_sparse(ring_transformation(law).T)
     h0, p10 = tail["h0"], tail["p1_0"]
     nu = complex(law.chain.nu)
     L = np.diag(np.full(m, -2.0 * nu)) + nu * (np.eye(m, k=1) + np.eye(m, k=-1))
     last = np.zeros((1, m), dtype=complex)
     last[0, -1] = nu
     MU = ca.DM(np.tile(law.mu[:, None], (1, m)))
-    dw = w @ const(L.T) + h0 @ const(last) - w.map(lambda p: MU * p)  # the target network
+    dw = w @ dense_as_sparse(L.T) + h0 @ dense_as_sparse(last) - w.map(lambda p: MU * p)  # the target network
     vt0, vt1 = theta_rows[:, 0], theta_rows[:, 1]
     ht0 = (vt1 - vt0) * (float(K) / dhat) - p10
     mm = w - h0 @ Cx(sq)

@@ -121,15 +121,16 @@ def run_once(design: Design, law: str, D: float, r: float, t_end: float, known: 
     -------
     dict
         r, D, law, regulated, diverged, ratio (error at the end over the initial one), t_last,
-        dhat_final, samples, wall_s.
+        dhat_final, samples, wall_s, cpu_s (the process's CPU time: the machine is shared).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = simulate(_run_design(design, D), _options(design, law, D, r, t_end, known, how))
     e = res.error_total
     ratio = float(e[-1] / e[0]) if e[0] > 0 else math.nan
     return {"r": r, "D": D, "law": "known" if known else law, "regulated": bool(not res.diverged and ratio <= STOP),
             "diverged": bool(res.diverged), "ratio": ratio, "t_last": float(res.t[-1]),
-            "dhat_final": float(res.dhat[-1, 0]), "samples": int(res.t.size), "wall_s": time.perf_counter() - t0}
+            "dhat_final": float(res.dhat[-1, 0]), "samples": int(res.t.size), "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0}
 
 
 def _init_worker(design: Design, optimum, how) -> None:
