@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -85,20 +86,12 @@ class ExactBackend(_Backend):
     def __init__(self, networks):
         super().__init__(networks)
         self._modes = {n: np.zeros((net.N, net.m), dtype=complex) for n, net in self.networks.items()}
-        self._cache: dict = {}
 
     def discretisation(self, name: str, h: float) -> tuple:
-        """(E (N,m,m), g0 (N,m), g1 (N,m)): e_n <- E e_n + g0 U_n(t_a) + g1 U_n(t_b)."""
-        key = (name, round(h, 15))
-        if key not in self._cache:
-            net = self.networks[name]
-            B = net.input_matrix[:, 1:2]
-            parts = [foh_discretisation(A, B, h) for A in net.mode_matrices]
-            E = np.stack([p[0] for p in parts])
-            g0 = np.stack([p[1][:, 0] for p in parts])
-            g1 = np.stack([p[2][:, 0] for p in parts])
-            self._cache[key] = (E, g0, g1)
-        return self._cache[key]
+        """(E (N,m,m), g0 (N,m), g1 (N,m)): e_n <- E e_n + g0 U_n(t_a) + g1 U_n(t_b); E real when
+        the field's chain is (half the memory the step reads), kept per network and h for the
+        process (`_discretised`)."""
+        return _discretised(self.networks[name], round(h, 15))
 
     def set_positions(self, name, interior):
         e = np.asarray(interior, dtype=complex) - self.networks[name].formation[1:-1]
@@ -114,7 +107,38 @@ class ExactBackend(_Backend):
             X = self._modes[name]
             U0 = to_angular_modes(np.asarray(w0, dtype=complex))
             U1 = to_angular_modes(np.asarray(w1, dtype=complex))
-            self._modes[name] = np.matmul(E, X[:, :, None])[:, :, 0] + g0 * U0[:, None] + g1 * U1[:, None]
+            self._modes[name] = _times(E, X, not self.networks[name].complex_valued) + g0 * U0[:, None] + g1 * U1[:, None]
+
+
+@lru_cache(maxsize=64)
+def _discretised(net: FieldNetwork, h: float) -> tuple:
+    B = net.input_matrix[:, 1:2]
+    parts = [foh_discretisation(A, B, h) for A in net.mode_matrices]
+    E = np.stack([p[0] for p in parts])
+    if not np.any(np.imag(E)):
+        E = np.ascontiguousarray(np.real(E))
+    out = (E, np.stack([p[1][:, 0] for p in parts]), np.stack([p[2][:, 0] for p in parts]))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def _times(E: np.ndarray, X: np.ndarray, real_field: bool) -> np.ndarray:
+    """E_n X_n for every angular mode n (X: N x m, modes as rows).  A real E multiplies the real
+    and imaginary parts as two columns; for a real field with a real chain the modes -n are the
+    conjugates of the modes n, which are all that is multiplied."""
+    if np.iscomplexobj(E):
+        return np.matmul(E, X[:, :, None])[:, :, 0]
+    N = X.shape[0]
+    H = N // 2 + 1 if real_field else N  # a prefix of the modes (views, no copies of E)
+    W = np.matmul(E[:H], np.stack([X[:H].real, X[:H].imag], axis=2))
+    if not real_field:
+        return W[:, :, 0] + 1j * W[:, :, 1]
+    Y = np.empty_like(X)
+    Y[:H] = W[:, :, 0] + 1j * W[:, :, 1]
+    pairs = np.arange(1, (N + 1) // 2)  # n and N - n, n = 1 .. (N-1)//2
+    Y[N - pairs] = np.conj(Y[pairs])
+    return Y
 
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
