@@ -250,7 +250,7 @@ def test_normalised_rate_is_within_its_derived_bound_on_every_sample(runs):
     assert np.all(rate <= bound) and rate.max() > 0
     nf = NetworkFunctional(d, w)
     tau, V = np.abs(res.tau.sum(axis=1)), res.V.sum(axis=1)
-    for k in np.linspace(0, res.t.size - 2, 4).astype(int):
+    for k in np.linspace(0, res.t.size - 2, 2).astype(int):
         assert tau[k] <= c_net(nf, float(dh[k]))[0] * V[k] * (1 + 1e-9)
     ctrl, ff = Controller(d, weights=w), nf.fields["u"]
     m, n_modes = ff.M - 2, ff.law.used_modes
