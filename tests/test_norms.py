@@ -164,6 +164,68 @@ def test_first_row_of_gamma_composed_with_the_inverse_is_l(c):
     )
 
 
+class _Nystrom:
+    """The operators discretised on n Gauss-Legendre nodes, as matrices of the L2 inner product
+    (W^(1/2) K W^(-1/2), W the weights): their spectral norms (dense SVD) approximate the
+    operator norms, independently of the closed-form sums and Young's bounds of the module.
+    Volterra kernels are cut at tau < s; the singular ones (p, q ~ 1/sqrt(s - tau)) are sampled
+    off the diagonal, which converges slowly but from below."""
+
+    def __init__(self, n=64):
+        self.x, self.w = _gl(n)
+        self.S, self.T = np.meshgrid(self.x, self.x, indexing="ij")
+        self.I = np.eye(n)
+        r = np.sqrt(self.w)
+        self.scale = r[:, None] * self.w[None, :] / r[None, :]
+
+    def fredholm(self, kernel):
+        return kernel(self.S, self.T) * self.scale
+
+    def volterra(self, kernel):
+        vals = np.zeros(self.S.shape, dtype=complex)
+        below = self.T < self.S
+        vals[below] = kernel(self.S[below], self.T[below])
+        return vals * self.scale
+
+    @staticmethod
+    def norm2(*blocks) -> float:
+        """The squared spectral norm of a block matrix (rows of blocks)."""
+        return float(np.linalg.norm(np.block([list(row) for row in blocks]), 2) ** 2)
+
+
+#: The constants' looseness against the dense-SVD operator norms (measured on the cases below:
+#: R2 1.6-2.7, R1 3.7-8.0, L1 81-181, 64 nodes; docs/testing.md).  L1 is the loosest: Young's inequality for p + Dh d_Dh p,
+#: the envelope over n (+|p_0|/e, +|gamma_0|/(e Dh)) and the composition with the inverse maps
+#: multiply.  An inflation that lifts a measured ratio above ATTAIN fails (148x lifts every one).
+ATTAIN = {"R2": 10.0, "R1": 20.0, "L1": 600.0}
+
+
+@pytest.mark.parametrize("c,dhat", [(10.0, 1.0), (29.75, 0.5), (11.96 + 2.08j, 0.7)])
+def test_the_constants_are_attained_within_a_stated_factor(c, dhat):
+    """Two-sided: the top singular value of each discretised operator (mode n = 0, which the
+    module's envelopes say dominates) is at most the constant, and the constant at most ATTAIN
+    times it.  R2: (phi, vartheta) -> (w, h); R1: (w, h) -> (phi, vartheta); L1: P1 = Gamma (I + L)
+    d_t w and P2 = (p + Dh d_Dh p)-convolution and d_Dh Gamma composed with the inverse maps."""
+    K, A = Kernels(c), _Nystrom()
+    cons = {k: math.exp(v) for k, v in constants_at(c, dhat).items()}
+    I, Z = A.I, 0 * A.I
+    k, l = A.volterra(K.k), A.volterra(K.l)
+    gamma = A.fredholm(lambda s, t: K.gamma(s, t, 0, dhat))
+    eta = A.fredholm(lambda s, t: K.eta(s, t, 0, dhat))
+    p = A.volterra(lambda s, t: K.p(s, t, 0, dhat))
+    q = A.volterra(lambda s, t: K.q(s, t, 0, dhat))
+    pd = A.volterra(lambda s, t: K.p(s, t, 0, dhat) + dhat * K.p_dhat(s, t, 0, dhat))
+    gd = A.fredholm(lambda s, t: K.gamma_dhat(s, t, 0, dhat))
+    attained = {
+        "R2": A.norm2((I - k, Z), (-gamma, I - dhat * p)),
+        "R1": A.norm2((I + l, Z), (eta, I + dhat * q)),
+        "L1": max(1.0, A.norm2((gamma @ (I + l),)), A.norm2((pd @ eta + gd @ (I + l), pd @ (I + dhat * q)))),
+    }
+    for key, value in attained.items():
+        ratio = cons[key] / value
+        assert 1.0 <= ratio <= ATTAIN[key], (key, ratio)
+
+
 def test_dhat_maximisation_is_not_beaten_by_a_fine_scan():
     fc = field_constants("u", 14.0 - 0.25, 0.5, 1.5, points=9)
     scan = np.linspace(0.5, 1.5, 41)
@@ -171,6 +233,21 @@ def test_dhat_maximisation_is_not_beaten_by_a_fine_scan():
         best = max(constants_at(13.75, d)[key] for d in scan)
         assert fc.log_values[key] >= best - 1e-9
         assert 0.5 <= fc.dhat[key] <= 1.5
+    # L1 is the larger of its two parts, reported at the Dh that maximises L1
+    lv = fc.log_values
+    assert lv["L1"] == max(0.0, lv["P1"], lv["P2"]) and fc.dhat["P1"] == fc.dhat["P2"] == fc.dhat["L1"]
+
+
+def test_maximisation_refines_an_interior_maximum():
+    """The grid's best cell is refined (bounded Brent) when the maximum lies inside it, to 1e-6
+    of the interval; at an end of the interval the grid node is the answer."""
+    from toolkit.proof.norms import _maximise
+
+    for peak in (0.37, 0.5 + 1e-3, 0.9):
+        value, where = _maximise(lambda x: 2.0 - (x - peak) ** 2, 0.0, 1.0, 9)
+        assert where == pytest.approx(peak, abs=2e-6) and value == pytest.approx(2.0, abs=1e-11)
+    assert _maximise(lambda x: x, 0.2, 1.3, 5) == (1.3, 1.3)
+    assert _maximise(lambda x: -x, 0.2, 1.3, 5) == (-0.2, 0.2)
 
 
 @pytest.fixture(scope="module")
@@ -181,8 +258,12 @@ def paper_norms():
 def test_paper_design_constants(paper_norms):
     pc = paper_norms
     u = next(f for f in pc.fields if f.field == "u")
+    # ||Gamma||_HS at Dh = 4 against the top singular value of the discretised operator: the
+    # leading sine mode, exp(Dh (c - pi^2) s), makes Gamma nearly rank one, so they agree
+    A, K = _Nystrom(48), Kernels(29.75)
+    top = math.log(A.norm2((A.fredholm(lambda s, t: K.gamma(s, t, 0, 4.0)),))) / 2
+    assert u.components["hs_gamma"] == pytest.approx(top, abs=1e-3)
     growth = 4.0 * (29.75 - math.pi**2)  # SPEC section 8: the kernels reach exp(~80) at Dh = 4
-    assert abs(u.components["hs_gamma"] - growth) < 5.0
     assert u.dhat["L1"] == 4.0 and u.dhat["R2"] == 4.0
     assert pc.log_L1 >= 2 * growth - 10 and pc.log_R2 >= 2 * growth - 20
     assert pc.log_L1 == max(f.log_values["L1"] for f in pc.fields)
@@ -191,9 +272,10 @@ def test_paper_design_constants(paper_norms):
 
 
 def test_design_overrides_win():
-    pc = proof_constants(variant("paper", conditions={"L1": 5.0, "R2": 7.0}))
+    """Overrides replace the computed values; L1 = 1, the least the chain accepts, is accepted."""
+    pc = proof_constants(variant("paper", conditions={"L1": 1.0, "R2": 7.0}))
     assert pc.source == {"L1": "design", "R1": "computed", "R2": "design"}
-    assert pc.value("L1") == pytest.approx(5.0) and pc.value("R2") == pytest.approx(7.0)
+    assert pc.value("L1") == 1.0 and pc.value("R2") == pytest.approx(7.0)
 
 
 def test_bad_input():
@@ -201,3 +283,68 @@ def test_bad_input():
         kernel_components(10.0, 0.0)
     with pytest.raises(NormError, match="conditions.L1"):
         proof_constants(variant("paper", conditions={"L1": 0.5}))
+
+
+def test_reported_values_and_their_logs():
+    """ProofConstants.value is e^log below the double's limit and inf above it (never an
+    OverflowError), to_dict carries the values and their log10; FieldConstants.to_dict is its
+    fields."""
+    from toolkit.proof.norms import FieldConstants, ProofConstants
+
+    fc = FieldConstants("u", (1.0, 0.0), {"L1": 709.8}, {"L1": 0.5}, {"hs_k": 0.1})
+    pc = ProofConstants(log_L1=709.8, log_R1=1.0, log_R2=-2.0, source={"L1": "computed"}, fields=(fc,))
+    assert pc.value("L1") == math.inf and pc.value("R1") == math.e and pc.value("R2") == math.exp(-2.0)
+    assert ProofConstants(709.0, 0.0, 0.0, {}, ()).value("L1") == math.exp(709.0)
+    d = pc.to_dict()
+    assert (d["L1"], d["R1"], d["R2"]) == (math.inf, math.e, math.exp(-2.0))
+    assert d["log10_L1"] == pytest.approx(709.8 / math.log(10)) and d["log10_R2"] == pytest.approx(-2.0 / math.log(10))
+    assert d["log_R1"] == 1.0 and d["source"] == {"L1": "computed"}
+    assert d["fields"][0] == fc.to_dict() == {
+        "field": "u", "lam_prime": (1.0, 0.0), "log_values": {"L1": 709.8}, "dhat": {"L1": 0.5}, "components": {"hs_k": 0.1},
+    }
+
+
+def test_log1pexp_on_both_sides_of_zero():
+    """ln(1 + e^x) without overflow or loss, for x of either sign."""
+    from toolkit.proof.norms import _log1pexp
+
+    for x in (-800.0, -30.0, -3.0, -1e-9, 0.0, 1e-9, 3.0, 30.0):
+        assert _log1pexp(x) == pytest.approx(float(np.logaddexp(0.0, x)), rel=1e-14, abs=1e-300)
+    assert _log1pexp(800.0) == 800.0
+
+
+def test_moment_integrals_on_every_branch():
+    """ln int_0^1 s^2 e^{r s} ds (series for |r| < 1, closed forms beyond, both exactly at |r| = 1)
+    and ln int_0^1 e^{r s} ds against 200-point Gauss-Legendre."""
+    from toolkit.proof.norms import _log_e0, _log_e2
+
+    x, w = _gl(200)
+    r = np.array([-60.0, -5.0, -1.0 - 1e-12, -1.0, -0.999, -0.3, 0.0, 1e-9, 0.5, 0.999, 1.0, 1.0 + 1e-12, 7.0, 60.0])
+    ref2 = np.log(np.exp(np.outer(r, x)) * x**2 @ w)
+    ref0 = np.log(np.exp(np.outer(r, x)) @ w)
+    np.testing.assert_allclose(_log_e2(r), ref2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(_log_e0(r), ref0, rtol=0, atol=1e-12)
+
+
+def test_triangle_norms_of_k_and_l_against_nested_quadrature():
+    """||k||_HS, ||l||_HS over 0 <= tau <= s <= 1 and ||l(1, .)|| (the module: Duffy map, 48 x 48
+    and 64 nodes) against nested Gauss-Legendre (80 nodes in s, 80 in tau on [0, s]); and the
+    triangle rule itself on two polynomials with known integrals."""
+    from toolkit.proof.norms import _log_hs_triangle
+
+    assert _log_hs_triangle(lambda s, t: 1.0 + 0 * s) == pytest.approx(0.5 * math.log(0.5), abs=1e-14)
+    assert _log_hs_triangle(lambda s, t: s * t) == pytest.approx(0.5 * math.log(1 / 18), abs=1e-14)
+    xs, ws = _gl(80)
+    for c in (29.75, -5.0, 11.96 + 2.08j):
+        K, comp = Kernels(c), kernel_components(c, 1.0)
+        for name, f in (("hs_k", K.k), ("hs_l", K.l)):
+            total = sum(wi * si * float(ws @ np.abs(f(si + 0 * xs, si * xs)) ** 2) for si, wi in zip(xs, ws))
+            assert comp[name] == pytest.approx(0.5 * math.log(total), abs=1e-10), (c, name)
+        assert comp["row_l1"] == pytest.approx(0.5 * math.log(float(ws @ np.abs(K.l(1 + 0 * xs, xs)) ** 2)), abs=1e-10)
+
+
+def test_l1_is_one_when_the_kernels_are_weak():
+    """lam' = -0.5 at Dh = 4: both parts of L1 are below 1, and L1 is the floor 1 the chain
+    needs (sqrt(L1) <= L1), not more."""
+    cons = constants_at(-0.5, 4.0)
+    assert cons["P1"] < 0 and cons["P2"] < 0 and cons["L1"] == 0.0

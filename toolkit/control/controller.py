@@ -201,10 +201,7 @@ class Controller(GainVariants):
             N = [(V[0] + V[1]) * scale(i) for i in range(2)] if shared else [V[i] * scale(i) for i in range(2)]
             normaliser = [1.0 + n for n in N]
             extra = [V, ca.vertcat(*normaliser)]
-        nxt = []
-        for i in range(2):
-            rate = _update.update_rate(dhat[i], drive[i], normaliser[i], ad.rho, dl.lower, dl.upper)
-            nxt.append(_update.projected_step(dhat[i], rate, ts, dl.lower, dl.upper))
+        nxt = [_update.estimate_step(dhat[i], drive[i], ad.rho, ts, dl.lower, dl.upper, normaliser[i]) for i in range(2)]
         Uu, Uz, Pu, Pz = out["u"]["U"], out["z"]["U"], out["u"]["Phi"], out["z"]["Phi"]
         ins = [x, y, z, a, b, c, d, dhat, ts]
         outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt), *extra]

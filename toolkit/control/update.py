@@ -1,7 +1,7 @@
 """The update law's pieces for one field (SPEC section 6): the rings' angular modes of phi and
 their sine coefficients (`ring_modes`, `sine_coefficients`, `modal_phi`), the predicted terms,
 the transformation h_n (equ-transformation2), P1_n in two forms, tau (equ-tau), the projection
-(equ-law2), the update law's rate and its projected Euler step (`update_rate`, `projected_step`:
+(equ-law2), the update law's rate and its projected Euler step (`estimate_rate`, `estimate_step`:
 either law of docs/adaptation.md).  Modes as rows throughout: h and P1 are Nm x (K+1) on the actuator grid.
 """
 
@@ -18,6 +18,8 @@ from .reductions import Reductions
 
 __all__ = [
     "e_gain",
+    "estimate_rate",
+    "estimate_step",
     "input_row",
     "modal_phi",
     "network_rate",
@@ -31,8 +33,6 @@ __all__ = [
     "tau",
     "tau_of_modes",
     "transformation",
-    "update_rate",
-    "projected_step",
 ]
 
 
@@ -162,17 +162,20 @@ def projection(dhat, tau, lower: float, upper: float):
     return ca.if_else(ca.logic_or(at_lower, at_upper), 0.0, tau)
 
 
-def update_rate(dhat, drive, normaliser, rho: float, lower: float, upper: float):
-    """Dh' = rho Proj{drive / normaliser} (equ-law1)-(equ-law2): normaliser None is the law as
-    printed (drive = tau), the normalised law passes 1 + N (docs/adaptation.md).  Numbers or
-    CasADi expressions: the controller's graph and the simulator share it."""
+def estimate_rate(dhat, drive, rho: float, lower: float, upper: float):
+    """Dh' = rho Proj_[lower, upper]{drive} (equ-law1)-(equ-law2): the rate the step integrates
+    and the simulator records.  Numbers or CasADi expressions.  The normalised law's drive is
+    tau / (1 + N) (docs/adaptation.md), the printed law's tau."""
+    return rho * projection(dhat, drive, lower, upper)
+
+
+def estimate_step(dhat, drive, rho: float, sample_time, lower: float, upper: float, normaliser=None):
+    """Dh(k+1) = clip(Dh(k) + Ts rho Proj{drive / normaliser}, [lower, upper]): one forward-Euler
+    step of the update law (equ-law1) with the projection (equ-law2); the clip keeps the estimate
+    in [lower, upper] exactly when a step would overshoot.  normaliser None is the law as printed;
+    the normalised law passes 1 + N.  Numbers or CasADi expressions: the controller's graph and
+    the simulator share it."""
     if normaliser is not None:
         drive = drive / normaliser
-    rate = rho * projection(dhat, drive, lower, upper)
-    return rate if isinstance(rate, (ca.MX, ca.SX)) else float(rate)
-
-
-def projected_step(dhat, rate, sample_time, lower: float, upper: float):
-    """Dh_next = clip(Dh + rate Ts) in [lower, upper]: the forward-Euler step of the update law,
-    the clip making "Dh never leaves [D_lo, D_hi]" exact for the discrete law."""
-    return ca.fmin(ca.fmax(dhat + rate * sample_time, lower), upper)
+    step = estimate_rate(dhat, drive, rho, lower, upper) * sample_time
+    return ca.fmin(ca.fmax(dhat + step, lower), upper)

@@ -37,11 +37,10 @@ from ..control.controller import Controller
 from ..control.evaluate import FIELDS
 from ..control.field import FieldLaw
 from ..control.operators import mass_matrix
-from ..control.update import projected_step, update_rate
+from ..control.update import estimate_rate, estimate_step
 from ..exceptions import NumericalOverflow
-from ..model.agents import field_networks
+from ..model.agents import field_networks, initial_positions
 from ..model.design import Design
-from ..model.formation import network_formation
 from ..model.network import s_grid, theta_grid, to_angular_modes
 from ..proof.normalizer import normalizer_weights
 from .delay import DelayLine
@@ -132,8 +131,8 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     kw = {} if options.backend == "exact" else {"rtol": options.rtol, "atol": options.atol}
     plant = make_backend(options.backend, networks, **kw)
     r = float(options.initial_scale)
-    for fs in d.fields:
-        plant.set_positions(fs.name, _start(fs, nets[fs.name], r)[1:-1])
+    for name, positions in _start(d, nets, r).items():
+        plant.set_positions(name, positions[1:-1])
 
     # one compiled step per design, whatever its true delay, initial estimate, law, t_end or Ts
     fn, kind = step_function(d, options.kernels, options.compiled)
@@ -234,9 +233,8 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             monitor(k, t, pos, vt, dhat.copy(), out)
         if adaptive:
             drive = np.full(2, tau_k.sum()) if shared else tau_k
-            rates = [update_rate(dhat[i], drive[i], norm_k[i] if normalised else None, ad.rho, dl.lower, dl.upper)
-                     for i in range(2)]
-            rec["dhat_dot"][k] = rates
+            drive = drive / np.asarray(norm_k) if normalised else drive
+            rec["dhat_dot"][k] = [float(estimate_rate(dhat[i], drive[i], ad.rho, dl.lower, dl.upper)) for i in range(2)]
         if k == n_steps or diverged:
             break  # the last command is issued (and recorded), not applied
         try:
@@ -245,7 +243,7 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             diverged, diverged_at, message = True, t, f"plant integration failed after t = {t:.6g} s: {exc}"
             break
         if adaptive:
-            dhat = np.array([projected_step(dhat[i], rates[i], Ts, dl.lower, dl.upper) for i in range(2)])
+            dhat = np.array([estimate_step(dhat[i], drive[i], ad.rho, Ts, dl.lower, dl.upper) for i in range(2)])
         if progress is not None:
             progress(k + 1, n_steps)
     loop_time = time.perf_counter() - loop0
@@ -281,10 +279,10 @@ def _total(e_l2: dict, k: int) -> float:
     return math.hypot(e_l2["u"][k], e_l2["z"][k])
 
 
-def _start(fs, net, r: float) -> np.ndarray:
-    """The agents at t = 0: target + r (initial formation - target), M x N."""
-    target = net.formation
-    return target + r * (net.physical(network_formation(fs.initial, net.M, net.N)) - target)
+def _start(design: Design, nets: dict, r: float) -> dict:
+    """The agents at t = 0: target + r (initial formation - target), field -> M x N
+    (`model.agents.initial_positions` at r = 1)."""
+    return {f: nets[f].formation + r * (p - nets[f].formation) for f, p in initial_positions(design).items()}
 
 
 def initial_state(design: Design, options: SimulationOptions | None = None) -> tuple[dict, dict]:
@@ -311,7 +309,7 @@ def initial_state(design: Design, options: SimulationOptions | None = None) -> t
     hold = options.initial_line == "hold"
     pos, vt = {}, {}
     for fs in d.fields:
-        p = _start(fs, nets[fs.name], float(options.initial_scale)).astype(complex)
+        p = _start(d, nets, float(options.initial_scale))[fs.name].astype(complex)
         p[0], p[-1] = nets[fs.name].leader0, nets[fs.name].leader1 + (held[f"U_{fs.name}"] if hold else 0.0)
         pos[fs.name] = p
         vt[fs.name] = np.tile(held[f"Phi_{fs.name}"] if hold else np.zeros(g.N, complex), (K, 1))
