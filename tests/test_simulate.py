@@ -240,10 +240,12 @@ def test_adaptive_loop_regulates_and_the_estimate_settles_inside():
     """lam10-delay2 (D = 2, Dh(0) = 4, rho = 0.05; its 51 rings, K = 50, Ts = 0.04) on N = 16
     agents around, 40 s, adaptive: the tracking error falls by >= 1e5, the update law's
     bang-bang phase (Dh at its bounds) ends within the first half, after which Dh stays strictly
-    inside [D_lo, D_hi] and settles (it need not settle at D: regulation, not convergence)."""
+    inside [D_lo, D_hi] and settles (it need not settle at D: regulation, not convergence).  The
+    printed law (equ-law1): the bang-bang phase is its signature (the normalised law's runs:
+    tests/test_adaptation.py)."""
     d = load_design(ROOT / "designs" / "lam10-delay2.toml")
     d = d.replace(grid=GridSpec(d.grid.M, 16, d.grid.tolerance, d.grid.actuator_nodes))
-    r = simulate(d, _fast())
+    r = simulate(d, _fast(law="paper"))
     dl = d.delay
     assert not r.diverged and r.error_total[-1] <= 1e-5 * r.error_total[0], (r.error_total[0], r.error_total[-1])
     dh = r.dhat[:, 0]
