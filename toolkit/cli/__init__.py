@@ -11,7 +11,9 @@ import click
 from .certify import certify
 from .check import check
 from .codegen import codegen
+from .export import export
 from .gains import gains
+from .roa import roa
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -23,5 +25,5 @@ def main():
     """Delay-adaptive PDE-backstepping control of 3-D multi-agent formations."""
 
 
-for _command in (certify, check, gains, simulate, codegen):
+for _command in (certify, check, gains, simulate, codegen, export, roa):
     main.add_command(_command)
