@@ -25,9 +25,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing as mp
 import os
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 
 from ..model.design import DelaySpec, Design
@@ -212,6 +213,35 @@ class _Search:
                 "successes": succ, "runs": len(self.runs)}
 
 
+class _InProcess:
+    """An executor that runs each task as it is submitted, in this process: one worker, or a
+    process that may not start others (a daemonic worker of a certification batch or a Dask
+    worker)."""
+
+    def __init__(self, initargs: tuple):
+        _init_worker(*initargs)
+
+    def submit(self, fn, *args) -> Future:
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args))
+        except Exception as exc:  # noqa: BLE001 - re-raised by fut.result(), as a pool would
+            fut.set_exception(exc)
+        return fut
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        return False
+
+
+def _executor(workers: int, initargs: tuple):
+    if workers <= 1 or mp.current_process().daemon:
+        return _InProcess(initargs)
+    return ProcessPoolExecutor(workers, initializer=_init_worker, initargs=initargs)
+
+
 def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | None = None, t_end: float | None = None,
                   kernels: str = "network", compiled: bool = True, progress=None) -> EmpiricalRoa:
     """The empirical region of attraction (module docstring).
@@ -225,7 +255,8 @@ def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | Non
     delays : int
         How many true delays (`roa_delays`).
     workers : int, optional
-        Processes of the pool (default: the machine's cores).
+        Processes of the pool (default: the machine's cores); 1, or a daemonic process (which may
+        not start others), runs every run here, one after the other.
     t_end : float, optional
         The longest run [s] (default: twice the design's simulation.t_end).
     kernels : {"network", "continuum"}
@@ -249,7 +280,7 @@ def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | Non
     Ds = roa_delays(design, delays)
     searches = [_Search(law, D) for law in laws for D in Ds]
     checks: dict[float, dict] = {}
-    with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(design, optimum, how)) as pool:
+    with _executor(workers, (design, optimum, how)) as pool:
         pending = {pool.submit(run_once, design, "normalized", D, 1.0, t_end, True, how): D for D in Ds}
         pending.update({pool.submit(run_once, design, s.law, s.D, r, t_end, False, how): s for s in searches for r in GRID})
         done, submitted = 0, len(pending)
