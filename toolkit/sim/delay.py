@@ -28,11 +28,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import DelayError
+from ..numerics.hold import HOLDS, SNAP, hold_taps, locate, piece_points
 
 __all__ = ["HOLDS", "DelayLine"]
-
-HOLDS = ("foh", "zoh")
-_SNAP = 1e-9  # relative to Ts: a time this close to a sample time is that sample time
 
 
 class DelayLine:
@@ -60,16 +58,13 @@ class DelayLine:
         self.count += 1
 
     def _locate(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """Sample index k and fraction a with t = (k + a) Ts, snapped to sample times."""
-        x = np.asarray(t, dtype=float) / self.Ts
-        r = np.rint(x)
-        near = np.abs(x - r) < _SNAP * np.maximum(1.0, np.abs(x))
-        k = np.where(near, r, np.floor(x)).astype(int)
-        a = np.where(near, 0.0, x - k)
-        return k, a
+        """Sample index k and fraction a with t = (k + a) Ts, snapped to sample times
+        (toolkit.numerics.hold.locate)."""
+        return locate(np.asarray(t, dtype=float) / self.Ts)
 
     def value(self, name: str, t) -> np.ndarray:
-        """The held signal S(t) (shape t.shape + (n,))."""
+        """The held signal S(t) (shape t.shape + (n,)): the hold's weights on the samples
+        (toolkit.numerics.hold.hold_taps), vectorised over t."""
         if np.isscalar(t):
             return self._value_at(name, float(t))
         k, a = self._locate(t)
@@ -85,24 +80,17 @@ class DelayLine:
         return (1.0 - a) * data[k0] + a * data[np.minimum(k1, data.shape[0] - 1)]
 
     def _value_at(self, name: str, t: float) -> np.ndarray:
-        """`value` at one time (the loop's hot path; the same arithmetic as the array version)."""
-        x = t / self.Ts
-        r = round(x)
-        if abs(x - r) < _SNAP * max(1.0, abs(x)):
-            k, a = int(r), 0.0
-        else:
-            k = int(np.floor(x))
-            a = x - k
+        """`value` at one time (the loop's hot path): sum of weight x sample over `hold_taps`
+        (a sample before t = 0 is the zero row 0)."""
+        taps = hold_taps(t / self.Ts, self.hold)
         data = self._data[name]
-        if k < -1:
+        if taps[-1][0] < -1:
             return data[0]
-        if self.hold == "zoh":
-            self._check(k)
-            return data[max(k, -1) + 1]
-        self._check(k + 1 if a > 0 else k)
-        if a == 0.0:
-            return data[k + 1]
-        return (1.0 - a) * data[k + 1] + a * data[k + 2]
+        self._check(taps[-1][0])
+        if len(taps) == 1:
+            return data[taps[0][0] + 1]
+        (k0, w0), (k1, w1) = taps
+        return w0 * data[max(k0, -1) + 1] + w1 * data[k1 + 1]
 
     def _check(self, k_max: int) -> None:
         if k_max >= self.count:
@@ -110,11 +98,13 @@ class DelayLine:
 
     def segment(self, name: str, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
         """End values (w0, w1) of the held signal on [ta, tb], linear in between (no breakpoint
-        inside, see `breakpoints`): FOH the values at the ends, ZOH the held value twice."""
-        if self.hold == "zoh":
-            v = self.value(name, 0.5 * (ta + tb))
+        inside, see `breakpoints`): FOH the values at the ends, ZOH the held value twice
+        (toolkit.numerics.hold.piece_points)."""
+        xa, xb = piece_points(ta, tb, self.hold)
+        if xa == xb:
+            v = self.value(name, xa)
             return v, v
-        return self.value(name, ta), self.value(name, tb)
+        return self.value(name, xa), self.value(name, xb)
 
     def breakpoints(self, ta: float, tb: float, delay: float) -> list[float]:
         """[ta, ..., tb]: the plant times where the delayed signal S(t - delay) has a kink (FOH) or
@@ -123,7 +113,7 @@ class DelayLine:
         inner = []
         for j in range(int(k_lo), int(k_lo) + int(np.ceil((tb - ta) / self.Ts)) + 2):
             t = j * self.Ts + delay
-            if ta + _SNAP * self.Ts < t < tb - _SNAP * self.Ts:
+            if ta + SNAP * self.Ts < t < tb - SNAP * self.Ts:
                 inner.append(t)
         return [ta, *inner, tb]
 
