@@ -12,6 +12,7 @@ Nothing here imports the rest of the toolkit: every layer may import this module
 from __future__ import annotations
 
 __all__ = [
+    "AnalysisError",
     "CodegenError",
     "CompilerNotFound",
     "CompilerWarning",
@@ -52,6 +53,11 @@ class DesignError(_KeyedError, ValueError):
 
 class SimulationError(_KeyedError, ValueError):
     """An invalid simulation option; `key` names the option (``sample_time``, ``dhat``, ...)."""
+
+
+class AnalysisError(_KeyedError, ValueError):
+    """Bad input to the analysis of the implemented loop (toolkit.analysis); `key` names the
+    option (``delay``, ``dhat``, ``sample_time``, ``implementation``, ``points``, ...)."""
 
 
 class KernelError(ToolkitError, ValueError):

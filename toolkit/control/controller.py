@@ -39,6 +39,7 @@ from ..numerics.cx import Cx
 from . import law as _law
 from . import update as _update
 from .backend import GRAPH, GraphBackend
+from .command_filter import StepFilter, next_states, state_arguments
 from .evaluate import FieldEvaluation, StepOutput, check_finite, field_function
 from .field import KERNEL_FAMILIES, FieldLaw
 from .fieldgraph import field_outputs, law_modes
@@ -142,7 +143,8 @@ class Controller:
             Named `FUNCTIONS[kind]`.  Inputs and outputs (shapes: M x N positions, K x N
             actuator modes; docs/codegen.md lists them):
             step (x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2], Ts) -> (U_u_re, U_u_im,
-            U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2]); law: the same
+            U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2]), with
+            implementation "safe" also the filter states q_* in and q_*_next out; law: the same
             without Ts and without tau, dhat_next; gains (dhat[2]) -> the law's gains
             (`gain_layout`); law_gains: law inputs without dhat, then the gains; law_fixed: law
             inputs without dhat.
@@ -183,8 +185,9 @@ class Controller:
     def _step(self, backend: GraphBackend) -> ca.Function:
         x, y, z, a, b, c, d, dhat, ts = self._inputs()
         pos = self._positions(x, y, z)
-        ou = field_outputs(self.laws["u"], pos["u"], Cx(a, b), dhat[0], True, backend)
-        oz = field_outputs(self.laws["z"], pos["z"], Cx(c, d), dhat[1], True, backend)
+        filt = StepFilter(self.design, self.laws, dhat, ts)  # "safe": the command filter's states
+        ou = field_outputs(self.laws["u"], pos["u"], Cx(a, b), dhat[0], True, backend, filt.issue("u"))
+        oz = field_outputs(self.laws["z"], pos["z"], Cx(c, d), dhat[1], True, backend, filt.issue("z"))
         tau = ca.vertcat(ou["tau"], oz["tau"])
         dl = self.design.delay
         rho = self.design.adaptation.rho
@@ -197,9 +200,10 @@ class Controller:
             step = rho * _update.projection(dhat[i], drive[i], dl.lower, dl.upper) * ts
             nxt.append(ca.fmin(ca.fmax(dhat[i] + step, dl.lower), dl.upper))
         Uu, Uz, Pu, Pz = ou["U"], oz["U"], ou["Phi"], oz["Phi"]
-        ins = [x, y, z, a, b, c, d, dhat, ts]
-        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt)]
-        return ca.Function(FUNCTIONS["step"], ins, backend.finish(ins, outs), STEP_INPUTS, STEP_OUTPUTS)
+        ins = [x, y, z, a, b, c, d, dhat, ts, *filt.inputs]
+        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt), *filt.outputs]
+        names = [STEP_INPUTS + filt.input_names, STEP_OUTPUTS + filt.output_names]
+        return ca.Function(FUNCTIONS["step"], ins, backend.finish(ins, outs), *names)
 
     def _law(self, backend: GraphBackend) -> ca.Function:
         x, y, z, a, b, c, d, dhat, _ = self._inputs()
@@ -353,7 +357,7 @@ class Controller:
         check_finite({"Phi": out.Phi, "h": out.h, "P1": out.P1, "P1_form_b": out.P1_form_b, "tau": out.tau})
         return out
 
-    def step(self, x, y, z, vartheta_u, vartheta_z, dhat, sample_time: float) -> StepOutput:
+    def step(self, x, y, z, vartheta_u, vartheta_z, dhat, sample_time: float, filter_state=None) -> StepOutput:
         """One controller step from numpy arrays (the plain-graph "step" Function).
 
         Parameters
@@ -366,22 +370,29 @@ class Controller:
             The delay estimates [Dh_u, Dh_z] (a number for a shared estimate).
         sample_time : float
             Ts, over which the update law is integrated.
+        filter_state : dict, optional
+            Implementation "safe": the command filter's states {field: (2, Nm) complex}
+            (default zero; `StepOutput.filter_next` of the previous step).
 
         Returns
         -------
         StepOutput
-            U, Phi, tau and the next estimates per field; NumericalOverflow if not finite.
+            U, Phi, tau and the next estimates (and filter states) per field; NumericalOverflow
+            if not finite.
         """
         vu = np.asarray(vartheta_u, dtype=complex)
         vz = np.asarray(vartheta_z, dtype=complex)
         dh = np.broadcast_to(np.asarray(dhat, dtype=float), (2,))
         fn = self.function("step")
-        r = [np.asarray(v) for v in fn(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time)]
+        impl = self.design.control.implementation
+        extra = state_arguments(self.laws, impl, filter_state)
+        r = [np.asarray(v) for v in fn(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time, *extra)]
         out = StepOutput(
             U={"u": (r[0] + 1j * r[1]).ravel(), "z": r[2].ravel()},
             Phi={"u": (r[3] + 1j * r[4]).ravel(), "z": (r[5] + 1j * r[6]).ravel()},
             tau={"u": float(r[7].ravel()[0]), "z": float(r[7].ravel()[1])},
             dhat_next={"u": float(r[8].ravel()[0]), "z": float(r[8].ravel()[1])},
+            filter_next=next_states(self.laws, impl, r[9:]),
         )
         check_finite({"U": out.U, "tau": out.tau, "dhat": out.dhat_next})
         return out

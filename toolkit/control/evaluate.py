@@ -46,12 +46,16 @@ class StepOutput:
         The update law's drive tau of each field (equ-tau).
     dhat_next : dict of str to float
         The delay estimates after one projected update step (equ-law1)-(equ-law2).
+    filter_next : dict of str to ndarray, optional
+        Implementation "safe": the command filter's next states per field, (2, Nm) complex
+        (toolkit.control.command_filter); None for "paper".
     """
 
     U: dict
     Phi: dict
     tau: dict
     dhat_next: dict
+    filter_next: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain data.

@@ -52,12 +52,19 @@ def law_modes(law: FieldLaw, u: Cx, th: Cx, gains: dict, backend: GraphBackend =
     return straight_line(f"fixed_modes_{name}", tail, *sums, cg)
 
 
-def field_outputs(law: FieldLaw, u: Cx, th: Cx, dhat, update: bool, backend: GraphBackend = GRAPH) -> dict:
+def field_outputs(
+    law: FieldLaw, u: Cx, th: Cx, dhat, update: bool, backend: GraphBackend = GRAPH, issue=None
+) -> dict:
     """The control law at dhat through its gains (the one implementation of the law): {"Phi":
     all N modes, "U": at the leaders, "arrays": the kernel arrays}, and with update the update
-    law's "tau" (from the plain graph also "h" and "P1") and "phi_ln"."""
+    law's "tau" (from the plain graph also "h" and "P1") and "phi_ln".  issue: None (the law's
+    output is the command), or a map Phi -> (command, its N modes, U), e.g. the safe
+    implementation's filter (toolkit.control.command_filter.StepFilter.issue); the update law
+    then reads the issued command as vartheta(1)."""
     arrays = backend.kernel_arrays(law, dhat)
     Phi, Phi_all, U = law_modes(law, u, th, _law.gains(law, arrays, dhat), backend)
+    if issue is not None:
+        Phi, Phi_all, U = issue(Phi)
     out = {"Phi": Phi_all, "U": U, "arrays": arrays}
     if update:
         th = used_columns(law, th)

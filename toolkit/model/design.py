@@ -13,6 +13,7 @@ Schema (docs/design-files.md has the full table)::
     [u.initial], [z.initial]   the same keys: the formation the agents start from
     [grid]        M, N, tolerance, optional actuator_nodes (default M)
     [simulation]  t_end, sample_time
+    [control]     optional: implementation = "paper" | "safe" (default), kappa (default 0.5)
     [conditions]  optional overrides of the proof's constants: L1, R1, R2
 """
 
@@ -30,9 +31,11 @@ from ..numerics.entire import sin_w_over_w
 from .network import Chain, angular_eigenvalues, angular_modes
 
 __all__ = [
+    "IMPLEMENTATIONS",
     "RESONANCE_TOL",
     "AdaptationSpec",
     "ConditionsSpec",
+    "ControlSpec",
     "DelaySpec",
     "Design",
     "FieldParams",
@@ -44,6 +47,10 @@ __all__ = [
 
 #: |sin(w)/w| below this (w = sqrt(lam' - n^2)) counts as resonance: no steady state.
 RESONANCE_TOL = 1e-9
+#: How the control law is implemented (docs/robustness.md): "paper", the node quadrature of
+#: (equ-disU) as printed; "safe", the same law through the command filter of
+#: toolkit.control.command_filter, whose known-delay loop is stable at every admissible Ts.
+IMPLEMENTATIONS = ("paper", "safe")
 
 
 # --------------------------------------------------------------------------- dataclasses
@@ -131,6 +138,15 @@ class SimulationSpec:
 
 
 @dataclass(frozen=True)
+class ControlSpec:
+    """How the law is implemented: `implementation` in IMPLEMENTATIONS, and kappa, the safe
+    command filter's bandwidth in units of the node rate K/Dh (toolkit.control.command_filter)."""
+
+    implementation: str = "safe"
+    kappa: float = 0.5
+
+
+@dataclass(frozen=True)
 class ConditionsSpec:
     """Optional overrides of the proof's constants (None: computed from the kernels)."""
 
@@ -149,6 +165,7 @@ class Design:
     grid: GridSpec
     simulation: SimulationSpec
     conditions: ConditionsSpec = field(default_factory=ConditionsSpec)
+    control: ControlSpec = field(default_factory=ControlSpec)
     source: str = ""
 
     @property
@@ -193,7 +210,8 @@ class Design:
         Parameters
         ----------
         **changes
-            Top-level fields (delay, adaptation, u, z, grid, simulation, conditions, name).
+            Top-level fields (delay, adaptation, u, z, grid, simulation, conditions, control,
+            name).
 
         Returns
         -------
@@ -246,6 +264,12 @@ def validate(d: Design) -> None:
             "simulation.sample_time",
             f"must not exceed delay.lower ({sim.sample_time} > {dl.lower}): the first-order hold needs D >= T_s",
         )
+
+    ctl = d.control
+    if ctl.implementation not in IMPLEMENTATIONS:
+        raise DesignError("control.implementation", f"must be one of {', '.join(IMPLEMENTATIONS)}, got {ctl.implementation!r}")
+    if not (np.isfinite(ctl.kappa) and ctl.kappa > 0):
+        raise DesignError("control.kappa", f"must be a positive number, got {ctl.kappa}")
 
     for k in ("L1", "R1", "R2"):
         v = getattr(d.conditions, k)

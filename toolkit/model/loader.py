@@ -19,6 +19,7 @@ from ..exceptions import DesignError
 from .design import (
     AdaptationSpec,
     ConditionsSpec,
+    ControlSpec,
     DelaySpec,
     Design,
     FieldParams,
@@ -35,7 +36,7 @@ else:  # pragma: no cover
 
 __all__ = ["load_design", "parse_design"]
 
-_TOP_KEYS = {"name", "delay", "adaptation", "u", "z", "grid", "simulation", "conditions"}
+_TOP_KEYS = {"name", "delay", "adaptation", "u", "z", "grid", "simulation", "conditions", "control"}
 
 
 def _table(parent: dict, key: str, required: set[str], optional: set[str] = frozenset(), path: str = "") -> dict:
@@ -184,6 +185,15 @@ def parse_design(doc: dict, source: str = "") -> Design:
         c = _table(doc, "conditions", set(), {"L1", "R1", "R2"})
         conditions = ConditionsSpec(**{k: _real(v, f"conditions.{k}") for k, v in c.items()})
 
+    control = ControlSpec()
+    if "control" in doc:
+        c = _table(doc, "control", set(), {"implementation", "kappa"})
+        impl = c.get("implementation", control.implementation)
+        if not isinstance(impl, str):
+            raise DesignError("control.implementation", f'must be "paper" or "safe", got {impl!r}')
+        kappa = _real(c["kappa"], "control.kappa") if "kappa" in c else control.kappa
+        control = ControlSpec(implementation=impl, kappa=kappa)
+
     design = Design(
         name=doc["name"].strip(),
         delay=delay,
@@ -193,10 +203,27 @@ def parse_design(doc: dict, source: str = "") -> Design:
         grid=grid,
         simulation=simulation,
         conditions=conditions,
+        control=control,
         source=source,
     )
     validate(design)
+    _check_actuator_grid(design)
     return design
+
+
+def _check_actuator_grid(design: Design) -> None:
+    """The loader's rule D/K >= Ts (K = grid.actuator_nodes - 1): the actuator node next to
+    tau = 1 reads a sample already issued.  With it and Ts <= D_lo the known-delay loop of the
+    safe implementation is stable at every sample time on the shipped designs that allow one
+    (docs/robustness.md); the paper's quadrature only near D/K = Ts.  Checked at load, not in
+    `validate`: finer grids of a loaded design (the simulator's diagnostics) are not loaded."""
+    dl, K, Ts = design.delay, design.grid.actuator_nodes - 1, design.simulation.sample_time
+    if dl.true / K < Ts * (1 - 1e-9):
+        raise DesignError(
+            "grid.actuator_nodes",
+            f"D/K = {dl.true / K:.4g} s is below simulation.sample_time = {Ts:g} s: the actuator node next to "
+            "tau = 1 would need the sample being computed; use at most D/Ts + 1 nodes",
+        )
 
 
 def load_design(path) -> Design:
