@@ -15,7 +15,7 @@ from ..codegen.functions import FUNCTIONS
 from ..codegen.writer import DEFAULT_OPT, STRICT_FLAGS, generate
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import CodegenError, ToolkitError
-from .common import fail, read_design
+from .common import fail, read_design, with_implementation
 
 __all__ = ["codegen"]
 
@@ -43,6 +43,8 @@ def _size(nbytes: int) -> str:
     "(control_law); gains: the law's gains at Dh (controller_gains); law_gains: the law from those "
     "gains (control_law_gains); law_fixed: the law with gains at delay.initial_estimate (control_law_fixed).",
 )
+@click.option("--implementation", default=None, metavar="paper|safe",
+              help="The law's implementation (default: the design's control.implementation; docs/robustness.md).")
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
 @click.option(
     "--opt",
@@ -53,14 +55,14 @@ def _size(nbytes: int) -> str:
 )
 @click.option("--no-build", is_flag=True, help="Write the sources only; do not compile.")
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
-def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
+def codegen(design_path, out_dir, kernels, function, implementation, cc, opt, no_build, force):
     """Generate C for one controller step of DESIGN into DIR, and build it.
 
     DIR receives controller_step.c/.h (CasADi), a wrapper unit, a Makefile, main.c (benchmark),
     README.md (embedding) and codegen.json (the design's hash).  Unchanged hash: nothing is
     regenerated or rebuilt.
     """
-    design = read_design(design_path)
+    design = with_implementation(read_design(design_path), implementation)
     try:
         if not no_build:
             find_compiler(cc)

@@ -3,16 +3,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 
 import click
 
 from ..exceptions import ToolkitError
-from ..model.design import Design
+from ..model.design import IMPLEMENTATIONS, Design
 from ..model.loader import load_design
 
-__all__ = ["fail", "jsonable", "read_design"]
+__all__ = ["fail", "jsonable", "read_design", "with_implementation"]
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -27,6 +28,16 @@ def read_design(path: str) -> Design:
         return load_design(path)
     except ToolkitError as exc:
         fail(f"{path}: {exc}")
+
+
+def with_implementation(design: Design, implementation: str | None) -> Design:
+    """The design with `--implementation` applied (None: unchanged); one line and exit 2 when it
+    is neither "paper" nor "safe"."""
+    if implementation is None:
+        return design
+    if implementation not in IMPLEMENTATIONS:
+        fail(f"--implementation: must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}")
+    return design.replace(control=dataclasses.replace(design.control, implementation=implementation))
 
 
 def jsonable(x, path: str = ""):

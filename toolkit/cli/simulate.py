@@ -27,6 +27,8 @@ __all__ = ["simulate"]
 @click.option("--backend", default="exact", show_default=True, help="exact (per-mode exact discretisation) or casadi (CVODES reference).")
 @click.option("--kernels", default="network", show_default=True, help="network (network-exact) or continuum.")
 @click.option("--hold", default="foh", show_default=True, help="foh (first-order hold) or zoh.")
+@click.option("--implementation", default=None, metavar="paper|safe",
+              help="The law's implementation (default: the design's control.implementation; docs/robustness.md).")
 @click.option("--estimate", default=None, help="shared or separate delay estimates for u and z (default: the design's).")
 @click.option("--no-adapt", is_flag=True, help="Freeze Dh at its initial value (no update law).")
 @click.option("--dhat", type=float, default=None, help="Freeze Dh at this value (the mismatch study).")
@@ -38,12 +40,12 @@ __all__ = ["simulate"]
 @click.option("--no-compare", is_flag=True, help="Skip the companion run with Dh fixed at its initial value.")
 @click.option("--no-figures", is_flag=True, help="Write the data only.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def simulate(design, out_dir, backend, kernels, hold, estimate, no_adapt, dhat, t_end, sample_time,
+def simulate(design, out_dir, backend, kernels, hold, implementation, estimate, no_adapt, dhat, t_end, sample_time,
              output_interval, divergence_factor, no_compare, no_figures, quiet):
     """Simulate DESIGN's agent network under the delay-adaptive controller and write the trajectory
     (netCDF), summary.json and the figures of Section 6 into DIR."""
     options = SimulationOptions(
-        backend=backend, kernels=kernels, hold=hold, adapt=not no_adapt, dhat=dhat, estimate=estimate,
+        backend=backend, kernels=kernels, hold=hold, implementation=implementation, adapt=not no_adapt, dhat=dhat, estimate=estimate,
         t_end=t_end, sample_time=sample_time, output_interval=output_interval, divergence_factor=divergence_factor,
     )
     d = read_design(design)

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..control.backend import GRAPH
+from ..control.command_filter import state_arguments
 from ..control.controller import FUNCTIONS, Controller
 from ..exceptions import CodegenError
 from ..model.design import Design
@@ -49,6 +50,15 @@ _IO_DOC = {
     "Phi_z_im": "the same, imaginary part",
     "tau": "update-law drive [tau_u, tau_z] (equ-tau)",
     "dhat_next": "estimates after one projected update step, clipped to [D_lo, D_hi] (equ-law1)-(equ-law2)",
+    "q_u_re": "implementation \"safe\": the command filter's two states per computed angular mode of u, "
+    "rows q1, q2 (real part; zero before the first sample; the previous step's q_u_re_next)",
+    "q_u_im": "the same, imaginary part",
+    "q_z_re": "the command filter's states of z, modes n = 0..N/2 (real part)",
+    "q_z_im": "the same, imaginary part",
+    "q_u_re_next": "the command filter's states for the next sample (pass them back as q_u_re)",
+    "q_u_im_next": "the same, imaginary part",
+    "q_z_re_next": "the same for z (pass back as q_z_re)",
+    "q_z_im_next": "the same, imaginary part",
 }
 _GAIN_DOC = {
     "G1w": "ring-sum gain of {f} per ring (zero on the leader rings): Phi_n takes cg_n DFT_n of "
@@ -130,7 +140,7 @@ def generated_function(design: Design, kernels: str, function: str) -> ca.Functi
 def example_inputs(design: Design, kernels: str = "network", function: str = "step", seed: int = 0) -> list:
     """Valid inputs near the formation (positions perturbed by 1%, actuator states small),
     dhat = the design's initial estimate, Ts = its sample time, gains = controller_gains at that
-    dhat: the `make run` example."""
+    dhat, and for a "safe" step small command-filter states: the `make run` example."""
     c = controller(design, kernels)
     rng = np.random.default_rng(seed)
     M, N, K = design.grid.M, design.grid.N, c.K
@@ -151,4 +161,8 @@ def example_inputs(design: Design, kernels: str = "network", function: str = "st
         args += [np.asarray(g) for g in c.function("gains").call([ca.DM(dhat)])]
     if function == "step":
         args.append(np.array(design.simulation.sample_time))
+        if design.control.implementation == "safe":
+            state = {name: scale * (rng.standard_normal((2, law.Nm)) + 1j * rng.standard_normal((2, law.Nm)))
+                     for name, law in c.laws.items()}
+            args += state_arguments(c.laws, "safe", state)
     return [ca.DM(a) for a in args]

@@ -171,6 +171,8 @@ def generate(
             M=design.grid.M,
             N=design.grid.N,
             K=c.K,
+            implementation=design.control.implementation,
+            kappa=design.control.kappa,
             strict_flags=" ".join(STRICT_FLAGS),
             opt=DEFAULT_OPT,
             c_bytes=len(c_text.encode()),

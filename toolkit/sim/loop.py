@@ -9,6 +9,8 @@ At every sample t_k = k Ts:
    delay line (the controller never sees D: it receives a measured state, SPEC section 3);
 3. one controller step returns U_k, Phi_k, tau_k and the projected update Dh_{k+1} = clip(Dh_k +
    Ts rho Proj{tau_k}) (forward Euler of (equ-law1); the clip keeps Dh in [D_lo, D_hi] exactly);
+   with implementation "safe" the command is the law through the command filter, whose states
+   the loop carries from sample to sample (toolkit.control.command_filter);
 4. the delay line stores (U_k, Phi_k), and the plant is advanced to t_{k+1} with the held input
    U(t - D), split at the kinks of the delayed hold (exact on every piece for the exact backend).
 
@@ -157,6 +159,7 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     formation = {f: nets[f].formation for f in FIELDS}
 
     bound = None
+    filter_state = None  # zero: nothing commanded before t = 0
     diverged, diverged_at, message = False, None, "completed"
     count, last = 0, None
     loop0 = time.perf_counter()
@@ -195,12 +198,13 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             message = f"tracking error {emax:.3g} exceeds the divergence bound {bound:.3g} at t = {t:.6g} s"
         vt = {f: line.actuator_state(f"Phi_{f}", t, D, K) for f in FIELDS}
         try:
-            out = step(pos["u"], pos["z"], vt["u"], vt["z"], dhat, Ts)
+            out = step(pos["u"], pos["z"], vt["u"], vt["z"], dhat, Ts, filter_state)
         except NumericalOverflow as exc:
             if not diverged:
                 diverged, diverged_at, message = True, t, f"controller overflow at t = {t:.6g} s: {exc}"
             count = max(k, 1)  # this sample has no command: keep the record to the previous one
             break
+        filter_state = out.filter_next  # the safe implementation's command filter, carried
         U["u"][k], U["z"][k] = out.U["u"], out.U["z"]
         tau_k = np.array([out.tau[f] for f in FIELDS])
         rec["tau"][k] = tau_k
@@ -231,7 +235,8 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     result = SimulationResult(
         design_name=d.name,
         design_digest=d.digest(),
-        options={**dataclasses.asdict(options), "adaptive": adaptive, "estimate": d.adaptation.estimate},
+        options={**dataclasses.asdict(options), "adaptive": adaptive, "estimate": d.adaptation.estimate,
+                 "implementation": d.control.implementation},
         delay_true=D, delay_lower=dl.lower, delay_upper=dl.upper,
         dhat_initial=float(options.dhat if options.dhat is not None else dl.initial_estimate),
         sample_time=Ts, t_end=t_end,

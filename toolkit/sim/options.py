@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import SimulationError
-from ..model.design import AdaptationSpec, Design, SimulationSpec
+from ..model.design import IMPLEMENTATIONS, AdaptationSpec, Design, SimulationSpec
 from .delay import HOLDS
 from .plant import BACKENDS
 
@@ -23,6 +23,7 @@ class SimulationOptions:
     backend      "exact" (per-mode exact discretisation, default), "casadi" (CVODES, the reference),
                  "scipy" (solve_ivp BDF of the agent network, the benchmark baseline)
     kernels      "network" (network-exact, default) or "continuum"
+    implementation  "paper" | "safe" (overrides control.implementation; docs/robustness.md)
     hold         "foh" (default) or "zoh"
     adapt        run the update law (equ-law1); False freezes Dh
     dhat         freeze Dh at this value (implies adapt=False): the mismatch study
@@ -40,6 +41,7 @@ class SimulationOptions:
 
     backend: str = "exact"
     kernels: str = "network"
+    implementation: str | None = None
     hold: str = "foh"
     adapt: bool = True
     dhat: float | None = None
@@ -79,6 +81,7 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
         ("backend", options.backend, BACKENDS),
         ("kernels", options.kernels, KERNEL_FAMILIES),
         ("hold", options.hold, HOLDS),
+        ("implementation", options.implementation or IMPLEMENTATIONS[0], IMPLEMENTATIONS),
     ):
         if value not in allowed:
             raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
@@ -98,7 +101,10 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
         sample_time=options.sample_time if options.sample_time is not None else sim.sample_time,
     )
     est = options.estimate or design.adaptation.estimate
-    d = design.replace(simulation=new_sim, adaptation=AdaptationSpec(design.adaptation.rho, est))
+    control = design.control
+    if options.implementation is not None:
+        control = dataclasses.replace(control, implementation=options.implementation)
+    d = design.replace(simulation=new_sim, adaptation=AdaptationSpec(design.adaptation.rho, est), control=control)
     dl = d.delay
     if options.dhat is not None and not dl.lower <= options.dhat <= dl.upper:
         raise SimulationError("dhat", f"must lie in [delay.lower, delay.upper] = [{dl.lower}, {dl.upper}], got {options.dhat}")

@@ -99,6 +99,7 @@ class SimulationResult:
             "kernels": self.kernels,
             "controller": self.controller,
             "hold": self.options["hold"],
+            "implementation": self.options["implementation"],
             "adapt": bool(self.options["adaptive"]),
             "dhat_fixed": self.options["dhat"],
             "estimate": self.options["estimate"],
