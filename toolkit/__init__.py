@@ -8,13 +8,23 @@ The public entry points, in the order data flows through them (docs/architecture
     ctrl = toolkit.Controller(design)                         # control law + update law (control)
     run = toolkit.simulate(design)                            # the closed loop (sim)
     toolkit.generate(design, "out/")                          # C of the controller step (codegen)
+    cert = toolkit.sampled_loop_certificate(design)           # the implemented loop's spectrum (analysis)
 
 Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.exceptions).
 """
 
+from .analysis import (
+    ModeMargins,
+    RobustnessMap,
+    SampledLoopCertificate,
+    mode_margins,
+    robustness_map,
+    sampled_loop_certificate,
+)
 from .codegen import BuildResult, GenerateResult, build, compiled_controller, generate, load
 from .control import FUNCTIONS, Controller, FieldEvaluation, StepOutput
 from .exceptions import (
+    AnalysisError,
     CodegenError,
     CompilerNotFound,
     CompilerWarning,
@@ -50,6 +60,12 @@ __all__ = [
     "run_scenario",
     "SimulationOptions",
     "SimulationResult",
+    "sampled_loop_certificate",
+    "SampledLoopCertificate",
+    "mode_margins",
+    "ModeMargins",
+    "robustness_map",
+    "RobustnessMap",
     "generate",
     "build",
     "load",
@@ -59,6 +75,7 @@ __all__ = [
     "ToolkitError",
     "DesignError",
     "SimulationError",
+    "AnalysisError",
     "KernelError",
     "ConditionError",
     "NormError",

@@ -11,6 +11,7 @@ import click
 from .check import check
 from .codegen import codegen
 from .gains import gains
+from .robustness import robustness
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -22,5 +23,5 @@ def main():
     """Delay-adaptive PDE-backstepping control of 3-D multi-agent formations."""
 
 
-for _command in (check, gains, simulate, codegen):
+for _command in (check, gains, simulate, codegen, robustness):
     main.add_command(_command)

@@ -1,7 +1,8 @@
 """`formation check DESIGN [--json]`: validate a design and report its conditioning (docs/cli.md).
 
 Unstable modes, growth over one delay, kernel peaks at D_lo and D_hi, double-precision
-feasibility and the continuum vs network formation.  Exit codes: 0 (an ill-conditioned but
+feasibility, the continuum vs network formation, and the sampling verdict (the known-delay loop's
+spectral radius at the design's own Ts and implementation, toolkit.analysis).  Exit codes: 0 (an ill-conditioned but
 valid design included), 2 bad input.
 """
 
@@ -13,10 +14,11 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from ..analysis.certificate import sampled_loop_certificate
 from ..proof.conditioning import check_design
-from .common import read_design
+from .common import jsonable, read_design
 
-__all__ = ["check"]
+__all__ = ["check", "sampling_verdict"]
 
 
 def _fmt(x: float) -> str:
@@ -31,8 +33,9 @@ def check(design, as_json):
     kernel peaks at D_lo and D_hi, double-precision feasibility, formation differences."""
     d = read_design(design)
     report = check_design(d)
+    sampling = sampling_verdict(d)
     if as_json:
-        click.echo(json.dumps(report.to_dict(), indent=2))
+        click.echo(json.dumps(jsonable({**report.to_dict(), "sampling": sampling}), indent=2))
         return
     con = Console()
     con.print(f"[bold]{d.name}[/bold]  ({d.source})")
@@ -67,5 +70,43 @@ def check(design, as_json):
         )
     for msg in report.messages:
         con.print(f"[yellow]{msg}[/yellow]")
+    t = Table(title="sampling: the known-delay loop at the design's Ts (formation robustness)")
+    for col in ("implementation", "Ts", "D/(K Ts)", "spectral radius", "decay rate [1/s]", "worst", "verdict"):
+        t.add_column(col, justify="right")
+    K = d.grid.actuator_nodes - 1
+    t.add_row(sampling["implementation"], f"{sampling['sample_time']:g}", _fmt(sampling["delay"] / (K * sampling["sample_time"])),
+              f"{sampling['spectral_radius']:.8f}", _fmt(sampling["decay_rate"]),
+              f"{sampling['worst']['field']}, n = {sampling['worst']['mode']}", sampling["verdict"])
+    con.print(t)
     colour = "green" if report.verdict == "ok" else "red"
     con.print(f"verdict: [{colour}]{report.verdict}[/{colour}]")
+
+
+def sampling_verdict(design) -> dict:
+    """The known-delay spectral radius of the implemented loop at the design's own Ts and
+    implementation (toolkit.sampled_loop_certificate): the `sampling` key of `check --json`.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    dict
+        implementation, sample_time, delay, spectral_radius, decay_rate, stable, worst {field,
+        mode}, radius_error (the round-off bound on r), verdict ("stable", "unstable", or "not
+        resolved in double precision" when radius_error exceeds |1 - r|).
+    """
+    c = sampled_loop_certificate(design)
+    return {
+        "implementation": c.implementation,
+        "sample_time": c.sample_time,
+        "delay": c.delay,
+        "spectral_radius": c.spectral_radius,
+        "decay_rate": c.decay_rate,
+        "stable": c.stable,
+        "worst": {"field": c.worst[0], "mode": c.worst[1]},
+        "radius_error": c.radius_error,
+        "verdict": ("stable" if c.stable else "unstable") if c.resolved else "not resolved in double precision",
+    }

@@ -1,0 +1,172 @@
+"""`formation robustness DESIGN [--json] [--delay D] [--dhat X] [--implementation paper|safe]
+[--map [--points N]] [--out DIR]`: the implemented loop's spectral certificate, its margins and
+the robustness map (docs/robustness.md, docs/cli.md).
+
+Exit codes: 0 success (an unstable loop included: the report says so), 2 bad input (one line on
+stderr naming the option, nothing written).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from ..analysis.certificate import point_arguments, sampled_loop_certificate
+from ..analysis.figures import plot_bode, plot_map, plot_nyquist
+from ..analysis.lagloop import LagLoop
+from ..analysis.loopmodel import CommandFilterModel, DesignLoops
+from ..analysis.margins import frequency_grid, mode_margins
+from ..analysis.robustness import robustness_map
+from ..analysis.timing import LoopTiming
+from ..exceptions import AnalysisError, ToolkitError
+from ..model.design import IMPLEMENTATIONS
+from .common import fail, jsonable, read_design
+
+__all__ = ["robustness"]
+
+#: The analysis' keys as the command's options.
+_OPTIONS = {"delay": "--delay", "dhat": "--dhat", "implementation": "--implementation", "points": "--points",
+            "sample_time": "simulation.sample_time"}
+
+
+def _option_error(design_path: str, exc: ToolkitError) -> None:
+    if isinstance(exc, AnalysisError) and exc.key in _OPTIONS:
+        fail(f"{_OPTIONS[exc.key]}: {exc.reason}")
+    fail(f"{design_path}: {exc}")
+
+
+@click.command("robustness")
+@click.argument("design_path", metavar="DESIGN", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (keys in docs/cli.md).")
+@click.option("--delay", type=float, default=None, help="True delay D [s] (default: delay.true).")
+@click.option("--dhat", type=float, default=None, help="Fixed estimate Dh [s] (default: the delay, known).")
+@click.option("--implementation", default=None, metavar="paper|safe",
+              help="The law's implementation (default: the design's control.implementation).")
+@click.option("--map", "with_map", is_flag=True, help="Also the spectral radius over (true D, Dh) in [D_lo, D_hi]^2.")
+@click.option("--points", type=int, default=None, help="Grid points per axis of the map (default 21).")
+@click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
+              help="Write the figures (map with its stability boundary, Nyquist and Bode of the worst mode).")
+def robustness(design_path, as_json, delay, dhat, implementation, with_map, points, out_dir):
+    """The implemented loop of DESIGN with a fixed delay estimate: its exact sampled-data spectral
+    radius and decay rate (worst field and mode), the worst modes' gain, phase, disk and delay
+    margins, and with --map the spectral radius over (true D, Dh) and the delays Dh stabilises."""
+    design = read_design(design_path)
+    if implementation is not None and implementation not in IMPLEMENTATIONS:
+        fail(f"--implementation: must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}")
+    if points is not None and not with_map:
+        fail("--points: needs --map")
+    if points is not None and points < 2:
+        fail(f"--points: must be at least 2, got {points}")
+    try:
+        D, Dh, Ts, impl = point_arguments(design, delay, dhat, None, implementation)
+    except ToolkitError as exc:
+        _option_error(design_path, exc)
+    if out_dir is not None:
+        _check_writable(Path(out_dir))
+    try:
+        loops = DesignLoops(design)
+        cert = sampled_loop_certificate(design, D, Dh, Ts, impl, loops=loops)
+        margins, done = {}, {}
+        for fs in design.fields:  # each field's worst mode; fields with equal parameters share it
+            key = (complex(fs.target.lam), complex(fs.target.beta))
+            if key in done:
+                margins[fs.name] = dataclasses.replace(done[key], field=fs.name)
+                continue
+            own = sampled_loop_certificate(design, D, Dh, Ts, impl, loops=loops, fields=(fs.name,))
+            margins[fs.name] = done[key] = mode_margins(design, fs.name, own.worst[1], D, Dh, Ts, impl, loops=loops,
+                                                        radius=own.spectral_radius)
+        rmap = None
+        if with_map or out_dir is not None:
+            rmap = robustness_map(design, points=points or 21, sample_time=Ts, implementation=impl, dhat=Dh)
+    except ToolkitError as exc:
+        _option_error(design_path, exc)
+    report = {
+        "design": design.name,
+        "sample_time": Ts,
+        "actuator_nodes": design.grid.actuator_nodes,
+        "implementation": impl,
+        "point": {k: v for k, v in cert.to_dict().items()
+                  if k in ("delay", "dhat", "stable", "spectral_radius", "decay_rate", "worst")},
+        "margins": {name: _margins(m) for name, m in margins.items()},
+    }
+    if with_map:
+        report.update({k: v for k, v in rmap.to_dict().items() if k in ("map", "stable_delays")})
+    if out_dir is not None:
+        report_files = _write_figures(Path(out_dir), design, loops, cert, rmap)
+        report["files"] = report_files
+    if as_json:
+        click.echo(json.dumps(jsonable(report), indent=2))
+        return
+    _print(design, report, cert)
+
+
+def _margins(m) -> dict:
+    d = m.to_dict()
+    return {"mode": d["mode"], "gain": {"lower": d["gain"]["lower"], "upper": d["gain"]["upper"]},
+            "phase": d["phase"]["degrees"], "disk": d["disk"]["alpha"], "delay": d["delay"]["seconds"]}
+
+
+def _check_writable(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".probe."):
+            pass
+    except OSError as exc:
+        fail(f"--out: cannot write to {out} ({exc.strerror or exc.__class__.__name__})")
+
+
+def _write_figures(out: Path, design, loops, cert, rmap) -> list[str]:
+    """The three figures into a temporary folder inside out, moved into place when all exist."""
+    name, n = cert.worst
+    timing = LoopTiming(cert.delay, cert.sample_time, loops.K, cert.hold)
+    filt = CommandFilterModel.of(design, cert.dhat, cert.sample_time, cert.implementation)
+    loop = LagLoop.build(loops.field(name, cert.dhat), n, timing, filt)
+    w, L = frequency_grid(loop)
+    title = f"{design.name}: {name}, n = {n}, D = {cert.delay:g}, Dh = {cert.dhat:g} ({cert.implementation})"
+    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
+    try:
+        files = [plot_map(rmap, tmp / "robustness_map.png").name, plot_nyquist(w, L, title, tmp / "nyquist.png").name,
+                 plot_bode(w, L, title, tmp / "bode.png").name]
+        for f in files:
+            os.replace(tmp / f, out / f)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return files
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
+
+
+def _print(design, report: dict, cert) -> None:
+    con = Console()
+    p = report["point"]
+    con.print(f"[bold]{design.name}[/bold]  ({design.source}): {report['implementation']} implementation, "
+              f"Ts = {report['sample_time']:g} s, {report['actuator_nodes']} actuator nodes")
+    verdict = "[green]stable[/green]" if p["stable"] else "[red]unstable[/red]"
+    con.print(f"D = {p['delay']:g} s, Dh = {p['dhat']:g} s fixed: spectral radius {p['spectral_radius']:.8f}, "
+              f"decay rate {p['decay_rate']:.4g} /s ({verdict}); worst: {p['worst']['field']}, n = {p['worst']['mode']}")
+    t = Table(title="margins of each field's worst mode (loop broken at the actuator)")
+    for col in ("field", "n", "gain margin (lower, upper)", "phase margin [deg]", "disk margin alpha", "delay margin [s]"):
+        t.add_column(col, justify="right")
+    for name, m in report["margins"].items():
+        t.add_row(name, str(m["mode"]), f"{_fmt(m['gain']['lower'])}, {_fmt(m['gain']['upper'])}", _fmt(m["phase"]),
+                  _fmt(m["disk"]), _fmt(m["delay"]))
+    con.print(t)
+    if "map" in report:
+        rows = report["map"]["spectral_radius"]
+        stable = sum(1 for row in rows for v in row if v is not None and v < 1)
+        total = sum(1 for row in rows for v in row if v is not None)
+        spans = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in report["stable_delays"]) or "none"
+        con.print(f"map: {stable} of {total} admissible (D, Dh) points stable; Dh = {p['dhat']:g} stabilises D in {spans}")
+    if "files" in report:
+        con.print(f"figures: {', '.join(report['files'])}")
