@@ -14,6 +14,7 @@ import pytest
 import tomllib
 
 from toolkit import codegen
+from toolkit.control.command_filter import state_arguments
 from toolkit.exceptions import CompilerNotFound
 from toolkit.model.design import Design
 from toolkit.model.loader import load_design, parse_design
@@ -77,7 +78,8 @@ def require_cc():
 
 def random_inputs(design, ctrl, rng, spread, log_amp, dfrac, tsfrac, law=False) -> list[np.ndarray]:
     """Valid inputs: positions at the formation plus a perturbation, random actuator histories
-    (conjugate-symmetric modes for the real field z), dhat in [D_lo, D_hi], Ts in (0, D_lo]."""
+    (conjugate-symmetric modes for the real field z), dhat in [D_lo, D_hi], Ts in (0, D_lo], and
+    for a "safe" step random command-filter states."""
     M, N, K = design.grid.M, design.grid.N, ctrl.K
     fu, fz = ctrl.laws["u"].formation, ctrl.laws["z"].formation
     scale = spread * max(1.0, float(np.max(np.abs(fu))), float(np.max(np.abs(fz))))
@@ -94,6 +96,10 @@ def random_inputs(design, ctrl, rng, spread, log_amp, dfrac, tsfrac, law=False) 
     args = [x, y, z, vu.real, vu.imag, vz.real, vz.imag, np.array(d)]
     if not law:
         args.append(np.array(tsfrac * dl.lower))
+        if design.control.implementation == "safe":  # the command filter's states, as large as vartheta
+            state = {name: amp * (rng.standard_normal((2, f.Nm)) + 1j * rng.standard_normal((2, f.Nm)))
+                     for name, f in ctrl.laws.items()}
+            args += state_arguments(ctrl.laws, "safe", state)
     return args
 
 

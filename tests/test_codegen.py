@@ -34,7 +34,11 @@ from toolkit.exceptions import CodegenError, CompilerNotFound, CompilerWarning
 from toolkit.model.loader import load_design
 
 DESIGNS = {"paper": ROOT / "designs" / "paper.toml", "complex": ROOT / "designs" / "complex-spiral.toml"}
-COMBOS = [(d, k) for d in DESIGNS for k in ("network", "continuum")]
+#: The session builds: both designs with the paper's implementation (its C is byte for byte what it
+#: was before the safe implementation existed), and the safe implementation's step (the command
+#: filter's states in and out) on the complex design.
+IMPLEMENTATION = {"paper": "paper", "complex": "paper", "complex-safe": "safe"}
+COMBOS = [(d, k) for d in DESIGNS for k in ("network", "continuum")] + [("complex-safe", "network")]
 EXAMPLES = 1000
 TOL = 1e-12
 
@@ -51,13 +55,18 @@ needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine
 
 @pytest.fixture(scope="session")
 def designs():
-    return {name: load_design(path) for name, path in DESIGNS.items()}
+    out = {}
+    for name, impl in IMPLEMENTATION.items():
+        d = load_design(DESIGNS[name.split("-")[0]])
+        out[name] = d.replace(control=dataclasses.replace(d.control, implementation=impl))
+    return out
 
 
 @pytest.fixture(scope="session")
 def tiny(designs):
-    """The complex design on a 9 x 8 grid: quick to compile, for the pipeline tests."""
-    d = designs["complex"]
+    """The complex design (safe implementation) on a 9 x 8 grid: quick to compile, for the
+    pipeline tests."""
+    d = designs["complex-safe"]
     return d.replace(grid=dataclasses.replace(d.grid, M=9, N=8, actuator_nodes=9))
 
 
@@ -190,12 +199,13 @@ def test_loaded_library_has_the_python_signature(name, kernels, designs, builds)
 
 
 @needs_cc
-def test_plain_call_agrees_with_buffered_call(designs, builds):
+@pytest.mark.parametrize("name", ["complex", "complex-safe"])
+def test_plain_call_agrees_with_buffered_call(name, designs, builds):
     """The buffer path used above computes what an ordinary call computes."""
-    design = designs["complex"]
+    design = designs[name]
     ctrl = codegen.functions.controller(design, "network")
     args = random_inputs(design, ctrl, np.random.default_rng(7), 0.2, 0.0, (0.3, 0.3), 0.5)
-    for fn in (codegen.controller_function(design), builds["complex", "network"][2]):
+    for fn in (codegen.controller_function(design), builds[name, "network"][2]):
         plain = [np.asarray(r).ravel(order="F") for r in fn(*args)]
         buffered = Bound(fn)(args)
         for a, b in zip(plain, buffered):
@@ -204,8 +214,9 @@ def test_plain_call_agrees_with_buffered_call(designs, builds):
 
 @needs_cc
 def test_control_law_alone_compiled(tiny, tmp_path):
-    """control_law compiled = Python, and = the U, Phi outputs of the full step."""
-    design = tiny
+    """control_law compiled = Python, and = the U, Phi outputs of the full step of the paper's
+    implementation (the safe step filters them: tests/test_safe.py)."""
+    design = tiny.replace(control=dataclasses.replace(tiny.control, implementation="paper"))
     ctrl = codegen.functions.controller(design, "network")
     codegen.generate(design, tmp_path / "law", function="law")
     codegen.build(tmp_path / "law", opt="-O1")
@@ -426,10 +437,11 @@ def test_hash_reuse_and_regeneration(tiny, tmp_path):
 
 def test_key_depends_on_design_and_kernels_only_through_the_digest(designs):
     a = codegen.codegen_key(designs["paper"])
-    b = codegen.codegen_key(load_design(DESIGNS["paper"]))
+    b = codegen.codegen_key(load_design(DESIGNS["paper"]).replace(control=designs["paper"].control))
     assert a == b and a["design_digest"] == designs["paper"].digest()
     assert a["key"] != codegen.codegen_key(designs["complex"])["key"]
     assert a["key"] != codegen.codegen_key(designs["paper"], function="law")["key"]
+    assert a["key"] != codegen.codegen_key(load_design(DESIGNS["paper"]))["key"]  # the implementation
 
 
 @needs_cc

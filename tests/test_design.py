@@ -96,6 +96,12 @@ CATALOGUE = [
     ("mode-beyond-nyquist", _set("u.g", {"30": 1}), "u.g.30"),
     ("estimate-mode", _set("adaptation.estimate", "both"), "adaptation.estimate"),
     ("sample-time-above-delay", _set("simulation.sample_time", 0.2), "simulation.sample_time"),
+    ("node-inside-the-sample", _set("grid.actuator_nodes", 52), "grid.actuator_nodes"),  # D/K < Ts
+    ("unknown-implementation", _set("control", {"implementation": "fast"}), "control.implementation"),
+    ("implementation-not-a-string", _set("control", {"implementation": 1}), "control.implementation"),
+    ("kappa-zero", _set("control", {"kappa": 0}), "control.kappa"),
+    ("kappa-string", _set("control", {"kappa": "auto"}), "control.kappa"),
+    ("unknown-control-key", _set("control", {"filter": "lowpass"}), "control.filter"),
     ("negative-lower", _set("delay.lower", -0.1), "delay.lower"),
     ("bad-complex-string", _set("u.beta", "1+-j"), "u.beta"),
     ("loose-tolerance", _set("grid.tolerance", 0.1), "grid.tolerance"),

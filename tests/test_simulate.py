@@ -64,13 +64,19 @@ actuator_nodes = {nodes}
 [simulation]
 t_end = {t_end}
 sample_time = {Ts}
+[control]
+implementation = "{implementation}"
 """
 
 
-def small(D=0.2, Ts=0.01, t_end=0.6, rho=0.05, estimate="shared", lam=14, nodes=None, text=False):
-    """An 11 x 8 network (lam' = 13.94 for u); by default the actuator grid is aligned, D/K = Ts."""
+def small(D=0.2, Ts=0.01, t_end=0.6, rho=0.05, estimate="shared", lam=14, nodes=None, text=False,
+          implementation="paper"):
+    """An 11 x 8 network (lam' = 13.94 for u); by default the actuator grid is aligned, D/K = Ts,
+    and the law is the paper's (these tests check its theory: h, P1, the Lyapunov identity; the
+    safe implementation is checked in tests/test_loopmodel.py, test_certificate.py, test_safe.py)."""
     nodes = nodes if nodes is not None else round(D / Ts) + 1
-    src = SMALL.format(D=D, Ts=Ts, t_end=t_end, rho=rho, estimate=estimate, lam=lam, nodes=nodes)
+    src = SMALL.format(D=D, Ts=Ts, t_end=t_end, rho=rho, estimate=estimate, lam=lam, nodes=nodes,
+                       implementation=implementation)
     return src if text else parse_design(tomllib.loads(src))
 
 
@@ -133,8 +139,12 @@ def test_bad_options_name_the_field():
         prepare_design(d, SimulationOptions(backend="rk4"))
     with pytest.raises(DesignError, match="simulation.sample_time"):
         prepare_design(d, SimulationOptions(sample_time=0.2))
+    with pytest.raises(DesignError, match="grid.actuator_nodes"):
+        small(nodes=41)  # D/K = 0.005 < Ts: the loader's rule
     with pytest.raises(SimulationError, match="grid.actuator_nodes"):
-        prepare_design(small(nodes=41), SimulationOptions())  # D/K = 0.005 < Ts
+        prepare_design(small(), SimulationOptions(sample_time=0.02))  # D/K = 0.01 < the overriding Ts
+    with pytest.raises(SimulationError, match="^implementation"):
+        prepare_design(d, SimulationOptions(implementation="fast"))
 
 
 # ------------------------------------------------------------------------------------ known delay
