@@ -123,9 +123,10 @@ class ModeMargins:
     loop_delay_margin : float
         Extra delay at the actuator, in samples, that destabilises (inf: none).
     delay_margin : float
-        Extra true delay (seconds) the fixed-Dh loop tolerates, a whole number of samples.
+        Extra true delay (seconds) the fixed-Dh loop tolerates, a whole number of samples; NaN
+        when the loop is unstable at D already (or the margin was not asked for).
     delay_margin_samples : int
-        The same in samples (i: D + i Ts stable, D + (i + 1) Ts not).
+        The same in samples (i: D + i Ts stable, D + (i + 1) Ts not); -1 when unstable at D.
     python_control : dict
         python-control's stability_margins (frequency-response data) and disk_margins (when the
         state is small), for comparison.

@@ -110,9 +110,12 @@ def robustness(design_path, as_json, delay, dhat, implementation, with_map, poin
 
 
 def _margins(m) -> dict:
+    """The issue's keys of one field's margins; the delay margin of a loop already unstable at D is
+    null (no extra delay is tolerated, not even none)."""
     d = m.to_dict()
+    delay = d["delay"]["seconds"]
     return {"mode": d["mode"], "gain": {"lower": d["gain"]["lower"], "upper": d["gain"]["upper"]},
-            "phase": d["phase"]["degrees"], "disk": d["disk"]["alpha"], "delay": d["delay"]["seconds"]}
+            "phase": d["phase"]["degrees"], "disk": d["disk"]["alpha"], "delay": None if math.isnan(delay) else delay}
 
 
 def _check_writable(out: Path) -> None:
