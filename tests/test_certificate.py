@@ -20,13 +20,11 @@ import pytest
 from support import load, variant
 
 import toolkit
-from toolkit.analysis.certificate import sampled_loop_certificate
+from toolkit.analysis.certificate import excited_modes, sampled_loop_certificate
 from toolkit.analysis.lagloop import LagLoop
 from toolkit.analysis.loopmodel import CommandFilterModel, DesignLoops
 from toolkit.analysis.timing import LoopTiming
 from toolkit.exceptions import AnalysisError
-from toolkit.model.formation import network_formation
-from toolkit.model.network import to_angular_modes
 from toolkit.sim.loop import simulate
 from toolkit.sim.options import SimulationOptions
 
@@ -76,21 +74,6 @@ def _l2_rate(t, e, t0, t1) -> float:
     return -float(slope)
 
 
-def _excited_radius(design, cert) -> float:
-    """The largest radius over the classes the start excites (the others are seeded only by
-    round-off and stay invisible within the fit windows)."""
-    r = 0.0
-    for fs in design.fields:
-        e0 = network_formation(fs.initial, design.grid.M, design.grid.N) - network_formation(
-            fs.target, design.grid.M, design.grid.N)
-        amp = np.abs(to_angular_modes(e0[1:-1], axis=1)).max(axis=0)
-        N = design.grid.N
-        for j in np.flatnonzero(amp > 1e-9 * amp.max()):
-            n = min(int(j), N - int(j))
-            r = max(r, cert.radius_of(fs.name, n))
-    return r
-
-
 RATE_CASES = [
     # shipped design, Ts, fixed Dh, implementation, t_end, fit window
     ("lam12-delay05", 0.01, 0.5, "paper", 3.0, (1.5, 3.0)),  # known delay, aligned
@@ -104,7 +87,7 @@ RATE_CASES = [
 def test_predicted_rate_matches_the_simulated_l2_rate(name, Ts, dhat, implementation, t_end, window):
     d = variant(name, control={"implementation": implementation})
     cert = sampled_loop_certificate(d, dhat=dhat, sample_time=Ts, all_modes=True, rtol=1e-9)
-    predicted = -math.log(_excited_radius(d, cert)) / Ts
+    predicted = -math.log(cert.radius_over(excited_modes(d))) / Ts
     res = simulate(d, SimulationOptions(adapt=False, dhat=dhat, sample_time=Ts, t_end=t_end, compiled=False,
                                         output_interval=t_end, divergence_factor=1e30))
     simulated = _l2_rate(res.t, res.error_total, *window)

@@ -19,13 +19,15 @@ import numpy as np
 
 from ..exceptions import AnalysisError
 from ..model.design import IMPLEMENTATIONS, Design
+from ..model.formation import network_formation
+from ..model.network import to_angular_modes
 from .lagloop import LagLoop
 from .loopmodel import CommandFilterModel, DesignLoops
 from .spectral import Radius, round_off_bound, spectral_radius
 from .timing import LoopTiming, admissible
 from .winding import WindingError, count_outside
 
-__all__ = ["SampledLoopCertificate", "point_arguments", "sampled_loop_certificate"]
+__all__ = ["SampledLoopCertificate", "excited_modes", "point_arguments", "sampled_loop_certificate"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,21 @@ class SampledLoopCertificate:
         """
         return next(r for f, k, r, _ in self.modes if f == name and k == abs(n))
 
+    def radius_over(self, modes: dict) -> float:
+        """The largest radius over some classes (e.g. `excited_modes`: a simulation's late rate is
+        that of the modes its start excites; the others are seeded by round-off only).
+
+        Parameters
+        ----------
+        modes : dict
+            {field: iterable of n >= 0}.
+
+        Returns
+        -------
+        float
+        """
+        return max(self.radius_of(f, n) for f, ns in modes.items() for n in ns)
+
     def to_dict(self) -> dict:
         """Plain data (the `point` of `formation robustness --json`).
 
@@ -135,6 +152,29 @@ class SampledLoopCertificate:
             "counts": dict(self.counts),
             "seconds": self.seconds,
         }
+
+
+def excited_modes(design: Design) -> dict:
+    """The angular classes the simulator's start excites: the initial formation's network steady
+    state minus the target one, on the follower rings, per field.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    dict
+        {field: sorted list of n >= 0 with an error above 1e-9 of the field's largest}.
+    """
+    g = design.grid
+    out = {}
+    for fs in design.fields:
+        e0 = network_formation(fs.initial, g.M, g.N) - network_formation(fs.target, g.M, g.N)
+        amp = np.abs(to_angular_modes(e0[1:-1], axis=1)).max(axis=0)
+        out[fs.name] = sorted({min(int(j), g.N - int(j)) for j in np.flatnonzero(amp > 1e-9 * amp.max())})
+    return out
 
 
 def point_arguments(design: Design, delay=None, dhat=None, sample_time=None, implementation=None):

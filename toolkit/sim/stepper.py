@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from ..codegen.library import compiled_controller
+from ..control.command_filter import next_states
 from ..control.controller import Controller
 from ..control.evaluate import FIELDS, StepOutput, check_finite
 from ..exceptions import CompilerWarning
@@ -93,10 +94,7 @@ class BoundStep:
             q[2 * i][:], q[2 * i + 1][:] = np.real(state), np.imag(state)
         self.trigger()
         o = self.outs
-        nxt = None
-        if q:
-            shaped = [a.reshape(c, r).T for a, (r, c) in zip(o[_BASE_OUT:], self.filter_shapes)]
-            nxt = {name: shaped[2 * i] + 1j * shaped[2 * i + 1] for i, name in enumerate(FIELDS[: len(q) // 2])}
+        nxt = next_states(dict.fromkeys(FIELDS), "safe", o[_BASE_OUT:]) if q else None
         out = StepOutput(
             U={"u": o[0] + 1j * o[1], "z": o[2].copy()},
             Phi={"u": o[3] + 1j * o[4], "z": o[5] + 1j * o[6]},
