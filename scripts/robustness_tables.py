@@ -38,7 +38,10 @@ from toolkit.sim.loop import simulate
 from toolkit.sim.options import SimulationOptions
 
 DOC = ROOT / "docs" / "robustness.md"
-SHIPPED = ("lam12-delay05", "lam10-delay2", "complex-spiral", "lam14-delay1", "paper")
+#: The designs table holds every file of designs/ (the first four are the studies' designs; the last
+#: three came with the normalised update law: docs/verification.md section 6).
+SHIPPED = ("lam12-delay05", "lam10-delay2", "complex-spiral", "lam14-delay1", "paper",
+           "lam12-delay05-ts009", "lam11-delay04-dhi", "lam12-delay03-dhi")
 SAFE_FOR = ("lam12-delay05", "lam10-delay2", "complex-spiral")
 #: p = D/(K Ts) of the scans: 1 to 3 in steps of 0.1 (the weak spot is just above 1), then up to 20
 SCAN = tuple(np.round(np.concatenate([np.arange(1.0, 3.0001, 0.1), [1.02, 1.05, 20 / 7, 3.5, 5, 7.3, 10, 15, 20]]), 6))
@@ -261,8 +264,52 @@ def table_rates() -> str:
     return "\n".join(rows)
 
 
+def _windows(d, impl: str, loops, points: int = 61, steps: int = 30) -> list[tuple[float, float]]:
+    """The fixed estimates Dh in [D_lo, D_hi] whose loop at the true delay and the design's own Ts is
+    stable: the stable runs of a grid of `points`, each end bisected `steps` times on the sign of
+    the certificate's decay rate."""
+    rate = lambda x: sampled_loop_certificate(d, dhat=float(x), implementation=impl, loops=loops).decay_rate
+    grid = np.linspace(d.delay.lower, d.delay.upper, points)
+    ok = [rate(x) > 0 for x in grid]
+    out = []
+    for i in range(points):
+        if ok[i] and (i == 0 or not ok[i - 1]):
+            j = i
+            while j + 1 < points and ok[j + 1]:
+                j += 1
+            ends = []
+            for inside, outside in ((grid[i], grid[i - 1] if i else None), (grid[j], grid[j + 1] if j + 1 < points else None)):
+                if outside is None:
+                    ends.append(inside)
+                    continue
+                a, b = inside, outside
+                for _ in range(steps):
+                    m = 0.5 * (a + b)
+                    a, b = (m, b) if rate(m) > 0 else (a, m)
+                ends.append(a)
+            out.append((min(ends), max(ends)))
+    return out
+
+
+def table_windows() -> str:
+    """The stabilising window in Dh of each sound design at its true delay and own Ts, both
+    implementations: where an adaptive estimate must end up (docs/verification.md section 6.1)."""
+    rows = [("| design | D | Dh(0) | stabilising Dh, paper | stabilising Dh, safe | rate at Dh(0), paper / safe [1/s] |"),
+            "|---|---|---|---|---|---|"]
+    for name in (n for n in SHIPPED if n != "paper"):
+        d = design(name)
+        loops = DesignLoops(d)
+        spans = {impl: "; ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in _windows(d, impl, loops)) or "none"
+                 for impl in ("paper", "safe")}
+        dh0 = d.delay.initial_estimate
+        r0 = [sampled_loop_certificate(d, dhat=dh0, implementation=i, loops=loops).decay_rate for i in ("paper", "safe")]
+        rows.append(f"| {name} | {d.delay.true:g} | {dh0:g} | {spans['paper']} | {spans['safe']} | "
+                    f"{f(r0[0], 2)} / {f(r0[1], 2)} |")
+    return "\n".join(rows)
+
+
 TABLES = {"rates": table_rates, "designs": table_designs, "mechanism": table_mechanism, "variants": table_variants, "kappa": table_kappa,
-          "maps": table_maps, "margins": table_margins, "nodes": table_nodes}
+          "maps": table_maps, "margins": table_margins, "nodes": table_nodes, "windows": table_windows}
 
 
 def main() -> None:

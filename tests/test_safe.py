@@ -23,6 +23,9 @@ from toolkit.analysis.certificate import sampled_loop_certificate
 from toolkit.analysis.loopmodel import DesignLoops
 from toolkit.control.command_filter import filter_coefficients, filter_matrices
 from toolkit.control.controller import Controller
+from toolkit.proof.normalizer import normalizer_weights
+from toolkit.sim.loop import initial_state, simulate
+from toolkit.sim.options import SimulationOptions
 
 #: p = D/(K Ts): D/K, just above it, 1.46 (where the paper's law turns unstable on lam-12), D/(2K),
 #: the non-integer D/Ts = 1000/7 of lam-12 (p = 20/7), 5 and D/(10K).
@@ -77,30 +80,60 @@ def test_filter_is_the_identity_at_alignment_and_continuous_through_it():
         assert dc == pytest.approx(1.0, abs=1e-14)
 
 
-def test_step_filters_the_laws_output():
+@pytest.mark.parametrize("law", ["paper", "normalized"])
+def test_step_filters_the_laws_output(law):
     """The safe step's commands are the paper step's through the filter recursion (numpy, from
-    filter_matrices), its next states too; the update law reads the issued command."""
-    d = variant("complex-spiral", grid={"M": 9, "N": 8, "actuator_nodes": 9})
-    safe = Controller(d)
-    paper = Controller(d.replace(control=dataclasses.replace(d.control, implementation="paper")))
+    filter_matrices), its next states too, under either update law (the filter's states are the
+    step's last inputs and outputs)."""
+    d = variant("complex-spiral", grid={"M": 9, "N": 8, "actuator_nodes": 9}, adaptation={"law": law})
+    w = normalizer_weights(d)
+    safe = Controller(d, weights=w)
+    paper = Controller(d.replace(control=dataclasses.replace(d.control, implementation="paper")), weights=w)
     fs, fp = safe.function("step"), paper.function("step")
-    assert fs.name_in()[:9] == fp.name_in() and fs.name_out()[:9] == fp.name_out()
-    assert fs.name_in()[9:] == ["q_u_re", "q_u_im", "q_z_re", "q_z_im"]
+    q_names = ["q_u_re", "q_u_im", "q_z_re", "q_z_im"]
+    assert fs.name_in() == [*fp.name_in(), *q_names]
+    assert fs.name_out() == [*fp.name_out(), *(f"{n}_next" for n in q_names)]
     rng = np.random.default_rng(4)
     K = safe.K
     for _ in range(10):
         args = random_inputs(d, safe, rng, 0.3, rng.uniform(-1, 1), tuple(rng.uniform(0, 1, 2)), rng.uniform(0.1, 1))
-        out_s = [np.asarray(v) for v in fs(*args)]
-        out_p = [np.asarray(v) for v in fp(*args[:9])]
+        out_s = dict(zip(fs.name_out(), (np.asarray(v) for v in fs(*args))))
+        out_p = dict(zip(fp.name_out(), (np.asarray(v) for v in fp(*args[:9]))))
         Ts = float(args[8])
-        for i, (name, law) in enumerate(safe.laws.items()):
+        for i, (name, law_) in enumerate(safe.laws.items()):
             Af, Bf, Cf, Df = filter_matrices(float(args[7][i]), Ts, K, d.control.kappa)
             q = args[9 + 2 * i] + 1j * args[10 + 2 * i]
-            re, im = (3, 4) if name == "u" else (5, 6)
-            y = (out_p[re] + 1j * out_p[im]).ravel()[law.used_modes]
+            y = (out_p[f"Phi_{name}_re"] + 1j * out_p[f"Phi_{name}_im"]).ravel()[law_.used_modes]
             c = (Cf @ q)[0] + Df * y
-            got = (out_s[re] + 1j * out_s[im]).ravel()[law.used_modes]
+            got = (out_s[f"Phi_{name}_re"] + 1j * out_s[f"Phi_{name}_im"]).ravel()[law_.used_modes]
             assert np.max(np.abs(got - c)) <= 1e-12 * max(1.0, np.max(np.abs(c)))
             q_next = Af @ q + Bf @ y[None, :]
-            q_got = out_s[9 + 2 * i] + 1j * out_s[10 + 2 * i]
+            q_got = out_s[f"q_{name}_re_next"] + 1j * out_s[f"q_{name}_im_next"]
             assert np.max(np.abs(q_got - q_next)) <= 1e-12 * max(1.0, np.max(np.abs(q_next)))
+
+
+def test_a_held_line_starts_the_filter_at_rest_on_the_held_command():
+    """initial_line = "hold": the line held the pre-switch command for all t < 0, so the filter
+    issued it and rests on it (q1 = q2 = its modes); the first issued command and the next states
+    are one filter step from there, on the law's output at the first measured state (zero states
+    would issue another command)."""
+    d = variant("complex-spiral", grid={"M": 9, "N": 8, "actuator_nodes": 9})
+    opts = SimulationOptions(initial_line="hold", initial_scale=2.0, t_end=d.simulation.sample_time, compiled=False)
+    first = []
+    simulate(d, opts, monitor=lambda k, t, pos, vt, dhat, out: first.append((pos, vt, dhat, out)) if k == 0 else None)
+    pos, vt, dhat, out = first[0]
+    _, held = initial_state(d, opts)
+    Ts, K = d.simulation.sample_time, d.grid.actuator_nodes - 1
+    law_only = Controller(d.replace(control=dataclasses.replace(d.control, implementation="paper")),
+                          weights=normalizer_weights(d))
+    y = law_only.step(pos["u"].real, pos["u"].imag, pos["z"].real, vt["u"], vt["z"], dhat, Ts).Phi
+    for i, (f, law) in enumerate(law_only.laws.items()):
+        Af, Bf, Cf, Df = filter_matrices(float(dhat[i]), Ts, K, d.control.kappa)
+        assert Df < 0.99  # Dh(0) = 0.8 is far from K Ts: the filter acts
+        q = np.tile(held[f][0][law.used_modes], (2, 1))
+        want = (Cf @ q)[0] + Df * y[f][law.used_modes]
+        got = out.Phi[f][law.used_modes]
+        assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+        assert np.max(np.abs(got - Df * y[f][law.used_modes])) > 1e-3 * np.max(np.abs(want))
+        q_next = Af @ q + Bf @ y[f][law.used_modes][None, :]
+        assert np.max(np.abs(out.filter_next[f] - q_next)) <= 1e-12 * np.max(np.abs(q_next))

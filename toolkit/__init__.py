@@ -5,9 +5,11 @@ The public entry points, in the order data flows through them (docs/architecture
     design = toolkit.load_design("designs/paper.toml")        # frozen, validated (model)
     report = toolkit.check_design(design)                     # conditioning (proof)
     kern = toolkit.NetworkKernels(design.u.lam_prime, 51, 50, beta=design.u.target.beta)
-    ctrl = toolkit.Controller(design)                         # control law + update law (control)
+    w = toolkit.normalizer_weights(design)                    # b1, b2 of the normalised law (proof)
+    ctrl = toolkit.Controller(design, weights=w)              # control law + update law (control)
     run = toolkit.simulate(design)                            # the closed loop (sim)
     toolkit.generate(design, "out/")                          # C of the controller step (codegen)
+    ode, layout = toolkit.mol_model(design)                   # the plant as CasADi objects (sim)
     cert = toolkit.sampled_loop_certificate(design)           # the implemented loop's spectrum (analysis)
 
 Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.exceptions).
@@ -22,7 +24,7 @@ from .analysis import (
     sampled_loop_certificate,
 )
 from .codegen import BuildResult, GenerateResult, build, compiled_controller, generate, load
-from .control import FUNCTIONS, Controller, FieldEvaluation, StepOutput
+from .control import FUNCTIONS, Controller, FieldEvaluation, NormalizerWeights, StepOutput
 from .exceptions import (
     AnalysisError,
     CodegenError,
@@ -39,8 +41,22 @@ from .exceptions import (
 )
 from .kernels import Kernels, NetworkKernels
 from .model import Design, load_design, parse_design
-from .proof import CheckReport, GainsReport, check_design, gains_report
-from .sim import SimulationOptions, SimulationResult, run_scenario, simulate
+from .proof import CheckReport, GainsReport, check_design, gains_report, normalizer_weights
+from .sim import (
+    ExportResult,
+    MolLayout,
+    SampleHold,
+    SimulationOptions,
+    SimulationResult,
+    export_model,
+    kink_fraction,
+    mol_discrete,
+    mol_integrator,
+    mol_layout,
+    mol_model,
+    run_scenario,
+    simulate,
+)
 
 __all__ = [
     "load_design",
@@ -50,6 +66,8 @@ __all__ = [
     "CheckReport",
     "gains_report",
     "GainsReport",
+    "normalizer_weights",
+    "NormalizerWeights",
     "Kernels",
     "NetworkKernels",
     "Controller",
@@ -60,6 +78,15 @@ __all__ = [
     "run_scenario",
     "SimulationOptions",
     "SimulationResult",
+    "mol_model",
+    "mol_integrator",
+    "mol_discrete",
+    "mol_layout",
+    "MolLayout",
+    "SampleHold",
+    "kink_fraction",
+    "export_model",
+    "ExportResult",
     "sampled_loop_certificate",
     "SampledLoopCertificate",
     "mode_margins",

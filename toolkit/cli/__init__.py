@@ -10,7 +10,9 @@ import click
 
 from .check import check
 from .codegen import codegen
+from .export import export
 from .gains import gains
+from .roa import roa
 from .robustness import robustness
 from .simulate import simulate
 
@@ -23,5 +25,5 @@ def main():
     """Delay-adaptive PDE-backstepping control of 3-D multi-agent formations."""
 
 
-for _command in (check, gains, simulate, codegen, robustness):
+for _command in (check, gains, simulate, codegen, export, roa, robustness):
     main.add_command(_command)

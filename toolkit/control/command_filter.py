@@ -254,24 +254,21 @@ def state_arguments(laws: dict, implementation: str, state: dict | None = None) 
     return out
 
 
-def next_states(laws: dict, implementation: str, results: list) -> dict | None:
-    """The filter's next states from the step's extra outputs.
+def next_states(values: dict) -> dict | None:
+    """The filter's next states from the controller step's named outputs.
 
     Parameters
     ----------
-    laws : dict
-        {field: FieldLaw}, u then z.
-    implementation : {"paper", "safe"}
-        The design's `control.implementation`.
-    results : list
-        The step's outputs after dhat_next (re, im per field).
+    values : dict
+        {output name: array} of the step (`toolkit.control.evaluate.step_output`); the filter's
+        are q_<field>_re_next and q_<field>_im_next, 2 x Nm (column-major when flat).
 
     Returns
     -------
     dict or None
-        {field: (2, Nm) complex}; None for "paper".
+        {field: (2, Nm) complex} for the fields whose states are present; None if none is
+        (implementation "paper").
     """
-    if implementation == "paper":
-        return None
-    shaped = [np.asarray(r, dtype=float).reshape(STATES, -1, order="F") for r in results]
-    return {name: shaped[2 * i] + 1j * shaped[2 * i + 1] for i, name in enumerate(laws)}
+    shaped = lambda a: np.asarray(a, dtype=float).reshape(STATES, -1, order="F")
+    fields = [n[2:-8] for n in values if n.startswith("q_") and n.endswith("_re_next")]
+    return {f: shaped(values[f"q_{f}_re_next"]) + 1j * shaped(values[f"q_{f}_im_next"]) for f in fields} or None

@@ -8,13 +8,14 @@ Schema (docs/design-files.md has the full table)::
 
     name = "..."
     [delay]       true, lower, upper, initial_estimate
-    [adaptation]  rho in (0, 1), estimate = "shared" | "separate"
+    [adaptation]  rho in (0, 1), estimate = "shared" | "separate", law = "normalized" | "paper",
+                  functional = "L2" | "H2", scaling = "V/Dh" | "V"  (docs/adaptation.md)
     [u], [z]      lam, beta, f, g  (Fourier tables {"n" = value}); u may be complex
     [u.initial], [z.initial]   the same keys: the formation the agents start from
     [grid]        M, N, tolerance, optional actuator_nodes (default M)
     [simulation]  t_end, sample_time
     [control]     optional: implementation = "paper" | "safe" (default), kappa (default 0.5)
-    [conditions]  optional overrides of the proof's constants: L1, R1, R2
+    [conditions]  optional overrides of the proof's constants: L1, R1, R2; of the normaliser's b1, b2
 """
 
 from __future__ import annotations
@@ -31,8 +32,12 @@ from ..numerics.entire import sin_w_over_w
 from .network import Chain, angular_eigenvalues, angular_modes
 
 __all__ = [
+    "ESTIMATES",
+    "FUNCTIONALS",
     "IMPLEMENTATIONS",
+    "LAWS",
     "RESONANCE_TOL",
+    "SCALINGS",
     "AdaptationSpec",
     "ConditionsSpec",
     "ControlSpec",
@@ -44,6 +49,17 @@ __all__ = [
     "SimulationSpec",
     "validate",
 ]
+
+#: The update laws (docs/adaptation.md): "normalized" divides tau by 1 + N, N the Lyapunov
+#: functional's L2 level over Dh (the default); "paper" is (equ-law1) as printed.
+LAWS = ("normalized", "paper")
+#: The functional of the normalised law: "L2" (V1's terms that bound |tau|, the default) or "H2"
+#: (all of V1, kept for study: it freezes the estimate, docs/adaptation.md).
+FUNCTIONALS = ("L2", "H2")
+#: N = V/Dh (Bresch-Pietri and Krstic's scaling, the default) or N = V.
+SCALINGS = ("V/Dh", "V")
+#: One estimate for both fields (driven by tau_u + tau_z) or one per field.
+ESTIMATES = ("shared", "separate")
 
 #: |sin(w)/w| below this (w = sqrt(lam' - n^2)) counts as resonance: no steady state.
 RESONANCE_TOL = 1e-9
@@ -115,8 +131,14 @@ class DelaySpec:
 
 @dataclass(frozen=True)
 class AdaptationSpec:
+    """The update law: its gain rho, shared or separate estimates, and which law (`LAWS`) with the
+    normalised law's functional (`FUNCTIONALS`) and scaling (`SCALINGS`)."""
+
     rho: float
     estimate: str = "shared"
+    law: str = "normalized"
+    functional: str = "L2"
+    scaling: str = "V/Dh"
 
 
 @dataclass(frozen=True)
@@ -148,11 +170,14 @@ class ControlSpec:
 
 @dataclass(frozen=True)
 class ConditionsSpec:
-    """Optional overrides of the proof's constants (None: computed from the kernels)."""
+    """Optional overrides of the proof's constants (None: computed from the kernels), and of the
+    normalised update law's weights b1, b2 (None: the gains optimum; research only, docs/adaptation.md)."""
 
     L1: float | None = None
     R1: float | None = None
     R2: float | None = None
+    b1: float | None = None
+    b2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -243,6 +268,10 @@ def validate(d: Design) -> None:
             raise DesignError(f"delay.{k}", f"must lie in [delay.lower, delay.upper] = [{dl.lower}, {dl.upper}], got {v}")
     if not 0.0 < d.adaptation.rho < 1.0:
         raise DesignError("adaptation.rho", f"must lie in (0, 1) (equ-law1), got {d.adaptation.rho}")
+    for key, allowed in (("estimate", ESTIMATES), ("law", LAWS), ("functional", FUNCTIONALS), ("scaling", SCALINGS)):
+        value = getattr(d.adaptation, key)
+        if value not in allowed:
+            raise DesignError(f"adaptation.{key}", f"must be one of {', '.join(map(repr, allowed))}, got {value!r}")
 
     gr = d.grid
     if gr.M < 5:
@@ -275,6 +304,10 @@ def validate(d: Design) -> None:
         v = getattr(d.conditions, k)
         if v is not None:
             _positive(v, f"conditions.{k}")
+    for k in ("b1", "b2"):
+        v = getattr(d.conditions, k)
+        if v is not None and not v >= 0:
+            raise DesignError(f"conditions.{k}", f"must be >= 0, got {v}")
 
     for fs in d.fields:
         for when, params in (("", fs.target), (".initial", fs.initial)):
