@@ -65,13 +65,19 @@ actuator_nodes = {nodes}
 [simulation]
 t_end = {t_end}
 sample_time = {Ts}
+[control]
+implementation = "{implementation}"
 """
 
 
-def small(D=0.2, Ts=0.01, t_end=0.6, rho=0.05, estimate="shared", lam=14, nodes=None, text=False):
-    """An 11 x 8 network (lam' = 13.94 for u); by default the actuator grid is aligned, D/K = Ts."""
+def small(D=0.2, Ts=0.01, t_end=0.6, rho=0.05, estimate="shared", lam=14, nodes=None, text=False,
+          implementation="paper"):
+    """An 11 x 8 network (lam' = 13.94 for u); by default the actuator grid is aligned, D/K = Ts,
+    and the law is the paper's (these tests check its theory: h, P1, the Lyapunov identity; the
+    safe implementation is checked in tests/test_loopmodel.py, test_certificate.py, test_safe.py)."""
     nodes = nodes if nodes is not None else round(D / Ts) + 1
-    src = SMALL.format(D=D, Ts=Ts, t_end=t_end, rho=rho, estimate=estimate, lam=lam, nodes=nodes)
+    src = SMALL.format(D=D, Ts=Ts, t_end=t_end, rho=rho, estimate=estimate, lam=lam, nodes=nodes,
+                       implementation=implementation)
     return src if text else parse_design(tomllib.loads(src))
 
 
@@ -134,8 +140,12 @@ def test_bad_options_name_the_field():
         prepare_design(d, SimulationOptions(backend="rk4"))
     with pytest.raises(DesignError, match="simulation.sample_time"):
         prepare_design(d, SimulationOptions(sample_time=0.2))
+    with pytest.raises(DesignError, match="grid.actuator_nodes"):
+        small(nodes=41)  # D/K = 0.005 < Ts: the loader's rule
     with pytest.raises(SimulationError, match="grid.actuator_nodes"):
-        prepare_design(small(nodes=41), SimulationOptions())  # D/K = 0.005 < Ts
+        prepare_design(small(), SimulationOptions(sample_time=0.02))  # D/K = 0.01 < the overriding Ts
+    with pytest.raises(SimulationError, match="^implementation"):
+        prepare_design(d, SimulationOptions(implementation="fast"))
 
 
 # ------------------------------------------------------------------------------------ known delay
@@ -241,11 +251,11 @@ def test_adaptive_loop_regulates_and_the_estimate_settles_inside():
     agents around, 40 s, adaptive: the tracking error falls by >= 1e5, the update law's
     bang-bang phase (Dh at its bounds) ends within the first half, after which Dh stays strictly
     inside [D_lo, D_hi] and settles (it need not settle at D: regulation, not convergence).  The
-    printed law (equ-law1): the bang-bang phase is its signature (the normalised law's runs:
-    tests/test_adaptation.py)."""
+    law as printed, implemented as printed (this is its theory's test; the normalised law and the
+    safe implementation on this design: docs/verification.md)."""
     d = load_design(ROOT / "designs" / "lam10-delay2.toml")
     d = d.replace(grid=GridSpec(d.grid.M, 16, d.grid.tolerance, d.grid.actuator_nodes))
-    r = simulate(d, _fast(law="paper"))
+    r = simulate(d, _fast(law="paper", implementation="paper"))
     dl = d.delay
     assert not r.diverged and r.error_total[-1] <= 1e-5 * r.error_total[0], (r.error_total[0], r.error_total[-1])
     dh = r.dhat[:, 0]

@@ -10,13 +10,23 @@ The public entry points, in the order data flows through them (docs/architecture
     run = toolkit.simulate(design)                            # the closed loop (sim)
     toolkit.generate(design, "out/")                          # C of the controller step (codegen)
     ode, layout = toolkit.mol_model(design)                   # the plant as CasADi objects (sim)
+    cert = toolkit.sampled_loop_certificate(design)           # the implemented loop's spectrum (analysis)
 
 Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.exceptions).
 """
 
+from .analysis import (
+    ModeMargins,
+    RobustnessMap,
+    SampledLoopCertificate,
+    mode_margins,
+    robustness_map,
+    sampled_loop_certificate,
+)
 from .codegen import BuildResult, GenerateResult, build, compiled_controller, generate, load
 from .control import FUNCTIONS, Controller, FieldEvaluation, NormalizerWeights, StepOutput
 from .exceptions import (
+    AnalysisError,
     CodegenError,
     CompilerNotFound,
     CompilerWarning,
@@ -77,6 +87,12 @@ __all__ = [
     "kink_fraction",
     "export_model",
     "ExportResult",
+    "sampled_loop_certificate",
+    "SampledLoopCertificate",
+    "mode_margins",
+    "ModeMargins",
+    "robustness_map",
+    "RobustnessMap",
     "generate",
     "build",
     "load",
@@ -86,6 +102,7 @@ __all__ = [
     "ToolkitError",
     "DesignError",
     "SimulationError",
+    "AnalysisError",
     "KernelError",
     "ConditionError",
     "NormError",

@@ -17,7 +17,7 @@ from ..codegen.writer import DEFAULT_OPT, STRICT_FLAGS, generate
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import CodegenError, ToolkitError
 from ..model.design import LAWS
-from .common import fail, read_design
+from .common import fail, read_design, with_implementation
 
 __all__ = ["codegen"]
 
@@ -45,6 +45,8 @@ def _size(nbytes: int) -> str:
     "(control_law); gains: the law's gains at Dh (controller_gains); law_gains: the law from those "
     "gains (control_law_gains); law_fixed: the law with gains at delay.initial_estimate (control_law_fixed).",
 )
+@click.option("--implementation", default=None, metavar="paper|safe",
+              help="The law's implementation (default: the design's control.implementation; docs/robustness.md).")
 @click.option("--law", type=click.Choice(LAWS), default=None,
               help="The update law of the step (default: the design's adaptation.law; docs/adaptation.md).")
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
@@ -57,14 +59,14 @@ def _size(nbytes: int) -> str:
 )
 @click.option("--no-build", is_flag=True, help="Write the sources only; do not compile.")
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
-def codegen(design_path, out_dir, kernels, function, law, cc, opt, no_build, force):
+def codegen(design_path, out_dir, kernels, function, implementation, law, cc, opt, no_build, force):
     """Generate C for one controller step of DESIGN into DIR, and build it.
 
     DIR receives controller_step.c/.h (CasADi), a wrapper unit, a Makefile, main.c (benchmark),
     README.md (embedding) and codegen.json (the design's hash).  Unchanged hash: nothing is
     regenerated or rebuilt.
     """
-    design = read_design(design_path)
+    design = with_implementation(read_design(design_path), implementation)
     if law is not None:
         design = design.replace(adaptation=dataclasses.replace(design.adaptation, law=law))
     try:

@@ -38,6 +38,7 @@ from ..model.network import theta_grid, to_angular_modes
 from ..numerics.cx import Cx
 from . import update as _update
 from .backend import GRAPH, GraphBackend
+from .command_filter import StepFilter, state_arguments
 from .evaluate import PIECES, FieldEvaluation, StepOutput, check_finite, field_function, step_output
 from .field import KERNEL_FAMILIES, FieldLaw
 from .fieldgraph import field_outputs
@@ -137,9 +138,10 @@ class Controller(GainVariants):
             Named `FUNCTIONS[kind]`.  Inputs and outputs (shapes: M x N positions, K x N
             actuator modes; docs/codegen.md lists them):
             step (x, y, z, vt_u_re, vt_u_im, vt_z_re, vt_z_im, dhat[2], Ts) -> (U_u_re, U_u_im,
-            U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2]), and under the
+            U_z, Phi_u_re, Phi_u_im, Phi_z_re, Phi_z_im, tau[2], dhat_next[2]), under the
             normalised law also V[2] (the functional of each field) and normaliser[2] (1 + N of
-            each estimate); law: the same
+            each estimate), and with implementation "safe" the filter states q_* in (after Ts)
+            and q_*_next out (last); law: the same
             without Ts and without tau, dhat_next; gains (dhat[2]) -> the law's gains
             (`gain_layout`); law_gains: law inputs without dhat, then the gains; law_fixed: law
             inputs without dhat.
@@ -189,8 +191,12 @@ class Controller(GainVariants):
         functional = ad.functional if self.normalised else None
         if functional is not None and self.weights is None:
             raise ValueError("the normalised law needs the weights b1, b2 (toolkit.proof.normalizer_weights(design))")
+        filt = StepFilter(self.design, self.laws, dhat, ts)  # "safe": the command filter's states
         th = {"u": Cx(a, b), "z": Cx(c, d)}
-        out = {f: field_outputs(self.laws[f], pos[f], th[f], dhat[i], True, backend, functional) for i, f in enumerate(th)}
+        out = {
+            f: field_outputs(self.laws[f], pos[f], th[f], dhat[i], True, backend, functional, filt.issue(f))
+            for i, f in enumerate(th)
+        }
         tau = ca.vertcat(out["u"]["tau"], out["z"]["tau"])
         shared = ad.estimate == "shared"
         drive = ca.vertcat(tau[0] + tau[1], tau[0] + tau[1]) if shared else tau
@@ -203,10 +209,10 @@ class Controller(GainVariants):
             extra = [V, ca.vertcat(*normaliser)]
         nxt = [_update.estimate_step(dhat[i], drive[i], ad.rho, ts, dl.lower, dl.upper, normaliser[i]) for i in range(2)]
         Uu, Uz, Pu, Pz = out["u"]["U"], out["z"]["U"], out["u"]["Phi"], out["z"]["Phi"]
-        ins = [x, y, z, a, b, c, d, dhat, ts]
-        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt), *extra]
-        names = STEP_OUTPUTS + (LYAPUNOV_OUTPUTS if extra else [])
-        return ca.Function(FUNCTIONS["step"], ins, backend.finish(ins, outs), STEP_INPUTS, names)
+        ins = [x, y, z, a, b, c, d, dhat, ts, *filt.inputs]
+        outs = [*Uu.parts(), Uz.parts()[0], *Pu.parts(), *Pz.parts(), tau, ca.vertcat(*nxt), *extra, *filt.outputs]
+        names = [STEP_INPUTS + filt.input_names, STEP_OUTPUTS + (LYAPUNOV_OUTPUTS if extra else []) + filt.output_names]
+        return ca.Function(FUNCTIONS["step"], ins, backend.finish(ins, outs), *names)
 
     def _law(self, backend: GraphBackend) -> ca.Function:
         x, y, z, a, b, c, d, dhat, _ = self._inputs()
@@ -274,7 +280,7 @@ class Controller(GainVariants):
         check_finite({"Phi": out.Phi, "h": out.h, "P1": out.P1, "P1_form_b": out.P1_form_b, "tau": out.tau})
         return out
 
-    def step(self, x, y, z, vartheta_u, vartheta_z, dhat, sample_time: float) -> StepOutput:
+    def step(self, x, y, z, vartheta_u, vartheta_z, dhat, sample_time: float, filter_state=None) -> StepOutput:
         """One controller step from numpy arrays (the plain-graph "step" Function).
 
         Parameters
@@ -287,15 +293,20 @@ class Controller(GainVariants):
             The delay estimates [Dh_u, Dh_z] (a number for a shared estimate).
         sample_time : float
             Ts, over which the update law is integrated.
+        filter_state : dict, optional
+            Implementation "safe": the command filter's states {field: (2, Nm) complex}
+            (default zero; `StepOutput.filter_next` of the previous step).
 
         Returns
         -------
         StepOutput
             U, Phi, tau and the next estimates per field (under the normalised law also V and
-            the normaliser); NumericalOverflow if not finite.
+            the normaliser; with "safe" the filter states); NumericalOverflow if not finite.
         """
         vu = np.asarray(vartheta_u, dtype=complex)
         vz = np.asarray(vartheta_z, dtype=complex)
         dh = np.broadcast_to(np.asarray(dhat, dtype=float), (2,))
         fn = self.function("step")
-        return step_output([np.asarray(v) for v in fn(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time)])
+        extra = state_arguments(self.laws, self.design.control.implementation, filter_state)
+        r = fn(x, y, z, vu.real, vu.imag, vz.real, vz.imag, dh, sample_time, *extra)
+        return step_output([np.asarray(v) for v in r], fn.name_out())

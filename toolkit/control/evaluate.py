@@ -13,6 +13,7 @@ import numpy as np
 from ..exceptions import NumericalOverflow
 from ..numerics.cx import Cx
 from . import update as _update
+from .command_filter import next_states
 from .field import FieldLaw
 from .fieldgraph import field_outputs
 from .functional import H2_PIECES, L2_PIECES
@@ -53,6 +54,9 @@ class StepOutput:
     normaliser : dict of str to float or None
         1 + N, what the normalised law divided each estimate's drive by; None for the law as
         printed.
+    filter_next : dict of str to ndarray, optional
+        Implementation "safe": the command filter's next states per field, (2, Nm) complex
+        (toolkit.control.command_filter); None for "paper".
     """
 
     U: dict
@@ -61,6 +65,7 @@ class StepOutput:
     dhat_next: dict
     V: dict | None = None
     normaliser: dict | None = None
+    filter_next: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain data.
@@ -70,24 +75,29 @@ class StepOutput:
         dict
             Every attribute; complex arrays as {"re": [...], "im": [...]}.
         """
-        return {k: _plain(getattr(self, k)) for k in ("U", "Phi", "tau", "dhat_next", "V", "normaliser")}
+        return {k: _plain(getattr(self, k)) for k in ("U", "Phi", "tau", "dhat_next", "V", "normaliser", "filter_next")}
 
 
-def step_output(o: list) -> StepOutput:
-    """A `StepOutput` from the step Function's outputs (flat numpy arrays in `STEP_OUTPUTS`
-    order, with V and normaliser last under the normalised law); NumericalOverflow if anything
-    is not finite."""
-    pair = lambda a: {"u": float(a.ravel()[0]), "z": float(a.ravel()[1])}
+def step_output(o: list, names: list[str]) -> StepOutput:
+    """A `StepOutput` from the step Function's outputs: flat numpy arrays o, named by `names`
+    (the Function's name_out(): `STEP_OUTPUTS`, then V and normaliser under the normalised law,
+    then the command filter's q_*_next under the safe implementation); NumericalOverflow if
+    anything is not finite."""
+    v = dict(zip(names, o))
+    pair = lambda a: None if a is None else {"u": float(a.ravel()[0]), "z": float(a.ravel()[1])}
+    filt = next_states(v)
     out = StepOutput(
-        U={"u": (o[0] + 1j * o[1]).ravel(), "z": o[2].ravel().copy()},
-        Phi={"u": (o[3] + 1j * o[4]).ravel(), "z": (o[5] + 1j * o[6]).ravel()},
-        tau=pair(o[7]),
-        dhat_next=pair(o[8]),
-        V=pair(o[9]) if len(o) > 9 else None,
-        normaliser=pair(o[10]) if len(o) > 10 else None,
+        U={"u": (v["U_u_re"] + 1j * v["U_u_im"]).ravel(), "z": v["U_z"].ravel().copy()},
+        Phi={"u": (v["Phi_u_re"] + 1j * v["Phi_u_im"]).ravel(), "z": (v["Phi_z_re"] + 1j * v["Phi_z_im"]).ravel()},
+        tau=pair(v["tau"]),
+        dhat_next=pair(v["dhat_next"]),
+        V=pair(v.get("V")),
+        normaliser=pair(v.get("normaliser")),
+        filter_next=filt,
     )
-    check_finite({k: v for k, v in (("U", out.U), ("Phi", out.Phi), ("tau", out.tau), ("dhat_next", out.dhat_next),
-                                    ("V", out.V), ("normaliser", out.normaliser)) if v is not None})
+    checked = (("U", out.U), ("Phi", out.Phi), ("tau", out.tau), ("dhat_next", out.dhat_next), ("V", out.V),
+               ("normaliser", out.normaliser), *((f"filter state {f}", q) for f, q in (filt or {}).items()))
+    check_finite({k: x for k, x in checked if x is not None})
     return out
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import SimulationError
-from ..model.design import ESTIMATES, LAWS, Design, SimulationSpec
+from ..model.design import ESTIMATES, IMPLEMENTATIONS, LAWS, Design, SimulationSpec
 from .delay import HOLDS
 from .plant import BACKENDS
 
@@ -27,6 +27,7 @@ class SimulationOptions:
     backend      "exact" (per-mode exact discretisation, default), "casadi" (CVODES, the reference),
                  "scipy" (solve_ivp BDF of the agent network, the benchmark baseline)
     kernels      "network" (network-exact, default) or "continuum"
+    implementation  "paper" | "safe" (overrides control.implementation; docs/robustness.md)
     hold         "foh" (default) or "zoh"
     adapt        run the update law (equ-law1); False freezes Dh
     dhat         freeze Dh at this value (implies adapt=False): the mismatch study
@@ -51,6 +52,7 @@ class SimulationOptions:
 
     backend: str = "exact"
     kernels: str = "network"
+    implementation: str | None = None
     hold: str = "foh"
     adapt: bool = True
     dhat: float | None = None
@@ -98,7 +100,7 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
     ):
         if value not in allowed:
             raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
-    for key, allowed in (("estimate", ESTIMATES), ("law", LAWS)):
+    for key, allowed in (("estimate", ESTIMATES), ("law", LAWS), ("implementation", IMPLEMENTATIONS)):
         value = getattr(options, key)
         if value is not None and value not in allowed:
             raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
@@ -122,7 +124,10 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
     )
     ad = design.adaptation
     adaptation = dataclasses.replace(ad, estimate=options.estimate or ad.estimate, law=options.law or ad.law)
-    d = design.replace(simulation=new_sim, adaptation=adaptation)
+    control = design.control
+    if options.implementation is not None:
+        control = dataclasses.replace(control, implementation=options.implementation)
+    d = design.replace(simulation=new_sim, adaptation=adaptation, control=control)
     dl = d.delay
     if options.dhat is not None and not dl.lower <= options.dhat <= dl.upper:
         raise SimulationError("dhat", f"must lie in [delay.lower, delay.upper] = [{dl.lower}, {dl.upper}], got {options.dhat}")

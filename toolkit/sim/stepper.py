@@ -19,7 +19,7 @@ import numpy as np
 
 from ..codegen.library import compiled_controller
 from ..control.controller import Controller
-from ..control.evaluate import StepOutput, step_output
+from ..control.evaluate import FIELDS, StepOutput, step_output
 from ..exceptions import CompilerWarning
 from ..model.design import DelaySpec, Design, SimulationSpec
 from ..proof.normalizer import normalizer_weights
@@ -79,13 +79,18 @@ def step_function(design: Design, kernels: str, compiled: bool = True) -> tuple[
     return Controller(cd, kernels=kernels, weights=normalizer_weights(cd)).function("step"), "mx"
 
 
+#: Inputs of the step before the safe implementation's filter states (which follow).
+_BASE_IN = 9
+
+
 class BoundStep:
     """controller_step with numpy buffers bound once (Function.buffer(), CASADI-NOTES).
 
     Parameters
     ----------
     fn : casadi.Function
-        A `controller_step` Function (compiled or not).
+        A `controller_step` Function (compiled or not); with implementation "safe" its inputs
+        and outputs end with the command filter's states (toolkit.control.command_filter).
     M, N, K : int
         Rings, agents per ring and actuator intervals of its design.
     """
@@ -93,7 +98,8 @@ class BoundStep:
     def __init__(self, fn: ca.Function, M: int, N: int, K: int):
         self.fn = fn
         self.buf, self.trigger = fn.buffer()
-        shapes_in = [(M, N)] * 3 + [(K, N)] * 4 + [(2, 1), (1, 1)]
+        self.filter_shapes = [fn.size_in(i) for i in range(_BASE_IN, fn.n_in())]
+        shapes_in = [(M, N)] * 3 + [(K, N)] * 4 + [(2, 1), (1, 1)] + self.filter_shapes
         self._flat_in = [np.zeros(r * c) for r, c in shapes_in]
         # column-major views: casadi stores matrices by columns
         self.ins = [a.reshape(c, r).T for a, (r, c) in zip(self._flat_in, shapes_in)]
@@ -102,19 +108,24 @@ class BoundStep:
                 raise ValueError(f"controller_step input {fn.name_in(i)} is not dense")
             self.buf.set_arg(i, memoryview(a))
         self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.names = fn.name_out()
         for i, a in enumerate(self.outs):
             if fn.numel_out(i) != a.size:
                 raise ValueError(f"controller_step output {fn.name_out(i)} is not dense")
             self.buf.set_res(i, memoryview(a))
 
-    def __call__(self, pos_u, pos_z, vt_u, vt_z, dhat, Ts) -> StepOutput:
+    def __call__(self, pos_u, pos_z, vt_u, vt_z, dhat, Ts, filter_state=None) -> StepOutput:
         """One step: positions (M x N; complex u, real z), actuator modes (K x N, complex),
-        dhat[2], Ts -> `StepOutput` (copies; with V and the normaliser for a normalised step);
-        NumericalOverflow if anything is not finite."""
-        x, y, z, ur, ui, zr, zi, dh, ts = self.ins
+        dhat[2], Ts and, for "safe", the filter states {field: (2, Nm) complex} (None: zero)
+        -> `StepOutput` (copies; with V and the normaliser for a normalised step, the next
+        filter states for "safe"); NumericalOverflow if anything is not finite."""
+        x, y, z, ur, ui, zr, zi, dh, ts, *q = self.ins
         x[:], y[:], z[:] = pos_u.real, pos_u.imag, pos_z.real
         ur[:], ui[:], zr[:], zi[:] = vt_u.real, vt_u.imag, vt_z.real, vt_z.imag
         dh[:, 0] = dhat
         ts[0, 0] = Ts
+        for i, name in enumerate(FIELDS[: len(q) // 2]):
+            state = 0.0 if filter_state is None else filter_state[name]
+            q[2 * i][:], q[2 * i + 1][:] = np.real(state), np.imag(state)
         self.trigger()
-        return step_output(self.outs)
+        return step_output(self.outs, self.names)
