@@ -37,9 +37,17 @@ from toolkit.sim.stepper import BoundStep, step_function
 W = NormalizerWeights(2e-3, 5e-4)  # weights of the two-way checks (any b1, b2 > 0 will do)
 
 
+def paper_implementation(d):
+    """The design with the law implemented as printed: the functional's derivation (and the numpy
+    functional) take vartheta(1) = the law's output, h(1) = 0; the safe implementation issues the
+    law through its command filter (tests/test_safe.py)."""
+    return d.replace(control=dataclasses.replace(d.control, implementation="paper"))
+
+
 def lam12(M=21, N=16, nodes=11, t_end=10.0, **adaptation):
-    """designs/lam12-delay05 (the issue's design) on a smaller network, still Ts = D/K."""
-    d = support.load("lam12-delay05")
+    """designs/lam12-delay05 (the issue's design) on a smaller network, still Ts = D/K, the law
+    implemented as printed."""
+    d = paper_implementation(support.load("lam12-delay05"))
     d = d.replace(grid=GridSpec(M, N, 1e-12, nodes), simulation=SimulationSpec(t_end, d.delay.true / (nodes - 1)))
     return d.replace(adaptation=dataclasses.replace(d.adaptation, **adaptation)) if adaptation else d
 
@@ -105,7 +113,7 @@ def test_functional_pieces_two_ways(name, grid):
     d_t phi per mode = the network's rate (equ-disu), and every piece of V (L2 and H2) from the
     step's graph (physical ring sums; h_t(0) from P1(0)) = the numpy functional (sine transform,
     Parseval; h_t(0) = d_t w(1)); V and tau of the step = the numpy ones."""
-    d = support.on_grid(support.load(name), *grid)
+    d = paper_implementation(support.on_grid(support.load(name), *grid))
     ctrl = Controller(d, weights=W)
     nf = NetworkFunctional(d, W)
     rng = np.random.default_rng(3)

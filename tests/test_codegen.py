@@ -30,11 +30,16 @@ from support import ROOT, random_inputs, relative_errors, require_cc, require_to
 
 from toolkit import codegen
 from toolkit.cli.codegen import codegen as codegen_cli
+from toolkit.control.controller import STEP_INPUTS, STEP_OUTPUTS
 from toolkit.exceptions import CodegenError, CompilerNotFound, CompilerWarning
 from toolkit.model.loader import load_design
 
 DESIGNS = {"paper": ROOT / "designs" / "paper.toml", "complex": ROOT / "designs" / "complex-spiral.toml"}
-COMBOS = [(d, k) for d in DESIGNS for k in ("network", "continuum")]
+#: The session builds: both designs with the paper's implementation (its C is byte for byte what it
+#: was before the safe implementation existed), and the safe implementation's step (the command
+#: filter's states in and out) on the complex design.
+IMPLEMENTATION = {"paper": "paper", "complex": "paper", "complex-safe": "safe"}
+COMBOS = [(d, k) for d in DESIGNS for k in ("network", "continuum")] + [("complex-safe", "network")]
 EXAMPLES = 1000
 TOL = 1e-12
 
@@ -47,13 +52,18 @@ needs_cc = pytest.mark.usefixtures("cc")
 
 @pytest.fixture(scope="session")
 def designs():
-    return {name: load_design(path) for name, path in DESIGNS.items()}
+    out = {}
+    for name, impl in IMPLEMENTATION.items():
+        d = load_design(DESIGNS[name.split("-")[0]])
+        out[name] = d.replace(control=dataclasses.replace(d.control, implementation=impl))
+    return out
 
 
 @pytest.fixture(scope="session")
 def tiny(designs):
-    """The complex design on a 9 x 8 grid: quick to compile, for the pipeline tests."""
-    d = designs["complex"]
+    """The complex design (safe implementation) on a 9 x 8 grid: quick to compile, for the
+    pipeline tests."""
+    d = designs["complex-safe"]
     return d.replace(grid=dataclasses.replace(d.grid, M=9, N=8, actuator_nodes=9))
 
 
@@ -172,6 +182,35 @@ def test_generated_c_matches_python_on_odd_grids(file, kernels, grid, tmp_path):
 
 
 @needs_cc
+@pytest.mark.parametrize("law,implementation", [(a, b) for a in ("paper", "normalized") for b in ("paper", "safe")])
+def test_generated_c_matches_python_for_every_law_and_implementation(law, implementation, tmp_path):
+    """Every step a design can select (adaptation.law x control.implementation), on an 11 x 9
+    grid of the complex design: the signature is the printed law's, with V and normaliser under
+    the normalised law and the command filter's states (inputs after Ts, outputs last) under
+    "safe"; the C within 1e-12 of Python on 100 random inputs."""
+    d = load_design(DESIGNS["complex"])
+    design = d.replace(
+        grid=dataclasses.replace(d.grid, M=11, N=9, actuator_nodes=6),
+        adaptation=dataclasses.replace(d.adaptation, law=law),
+        control=dataclasses.replace(d.control, implementation=implementation),
+    )
+    out = tmp_path / "gen"
+    codegen.generate(design, out)
+    codegen.build(out, opt="-O1")
+    ctrl = codegen.functions.controller(design, "network")
+    ref, cfn = Bound(codegen.controller_function(design)), Bound(codegen.load(out))
+    q = [f"q_{f}_{p}" for f in ("u", "z") for p in ("re", "im")] if implementation == "safe" else []
+    lyapunov = ["V", "normaliser"] if law == "normalized" else []
+    assert cfn.fn.name_in() == ref.fn.name_in() == [*STEP_INPUTS, *q]
+    assert cfn.fn.name_out() == ref.fn.name_out() == [*STEP_OUTPUTS, *lyapunov, *(f"{n}_next" for n in q)]
+    rng = np.random.default_rng(11)
+    for _ in range(100):
+        args = random_inputs(design, ctrl, rng, 0.3, rng.uniform(-2, 2), tuple(rng.uniform(0, 1, 2)), rng.uniform(0.1, 1))
+        errs = relative_errors(ref(args), cfn(args), cfn.fn.name_out())
+        assert max(errs.values()) <= TOL, errs
+
+
+@needs_cc
 @pytest.mark.parametrize("name,kernels", COMBOS)
 def test_loaded_library_has_the_python_signature(name, kernels, designs, builds):
     ref = codegen.controller_function(designs[name], kernels)
@@ -185,12 +224,13 @@ def test_loaded_library_has_the_python_signature(name, kernels, designs, builds)
 
 
 @needs_cc
-def test_plain_call_agrees_with_buffered_call(designs, builds):
+@pytest.mark.parametrize("name", ["complex", "complex-safe"])
+def test_plain_call_agrees_with_buffered_call(name, designs, builds):
     """The buffer path used above computes what an ordinary call computes."""
-    design = designs["complex"]
+    design = designs[name]
     ctrl = codegen.functions.controller(design, "network")
     args = random_inputs(design, ctrl, np.random.default_rng(7), 0.2, 0.0, (0.3, 0.3), 0.5)
-    for fn in (codegen.controller_function(design), builds["complex", "network"][2]):
+    for fn in (codegen.controller_function(design), builds[name, "network"][2]):
         plain = [np.asarray(r).ravel(order="F") for r in fn(*args)]
         buffered = Bound(fn)(args)
         for a, b in zip(plain, buffered):
@@ -199,8 +239,9 @@ def test_plain_call_agrees_with_buffered_call(designs, builds):
 
 @needs_cc
 def test_control_law_alone_compiled(tiny, tmp_path):
-    """control_law compiled = Python, and = the U, Phi outputs of the full step."""
-    design = tiny
+    """control_law compiled = Python, and = the U, Phi outputs of the full step of the paper's
+    implementation (the safe step filters them: tests/test_safe.py)."""
+    design = tiny.replace(control=dataclasses.replace(tiny.control, implementation="paper"))
     ctrl = codegen.functions.controller(design, "network")
     codegen.generate(design, tmp_path / "law", function="law")
     codegen.build(tmp_path / "law", opt="-O1")
@@ -423,10 +464,11 @@ def test_key_depends_on_design_kernels_and_function_only(designs):
     """The key is a function of (design digest, kernels, function): equal for an equal design
     loaded again, different when any one of the three changes."""
     a = codegen.codegen_key(designs["paper"])
-    b = codegen.codegen_key(load_design(DESIGNS["paper"]))
+    b = codegen.codegen_key(load_design(DESIGNS["paper"]).replace(control=designs["paper"].control))
     assert a == b and a["design_digest"] == designs["paper"].digest()
     assert a["key"] != codegen.codegen_key(designs["complex"])["key"]
     assert a["key"] != codegen.codegen_key(designs["paper"], function="law")["key"]
+    assert a["key"] != codegen.codegen_key(load_design(DESIGNS["paper"]))["key"]  # the implementation
     keys = {
         (k, f): codegen.codegen_key(designs["paper"], k, function=f)["key"]
         for k in ("network", "continuum")
@@ -434,7 +476,7 @@ def test_key_depends_on_design_kernels_and_function_only(designs):
     }
     assert len(set(keys.values())) == 4, keys
     assert codegen.codegen_key(designs["paper"], "continuum") == codegen.codegen_key(
-        load_design(DESIGNS["paper"]), "continuum"
+        load_design(DESIGNS["paper"]).replace(control=designs["paper"].control), "continuum"
     )
 
 

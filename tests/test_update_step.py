@@ -9,6 +9,8 @@ of Dh and Dh' is checked the same way against the diagnostics' tau at every samp
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from support import load, on_grid, random_inputs
@@ -29,7 +31,10 @@ STEP_RTOL = 1e-9
 @pytest.fixture(scope="module", params=["shared", "separate"])
 def ctrl(request) -> Controller:
     d = on_grid(load("lam10-delay2"), 11, 8)
-    d = d.replace(adaptation=AdaptationSpec(d.adaptation.rho, request.param, law="paper"))  # the law as printed
+    # the update law as printed, on the paper's implementation: evaluate_field's tau reads the
+    # law's own Phi as vartheta(1), the safe step the filtered command (tests/test_safe.py)
+    d = d.replace(adaptation=AdaptationSpec(d.adaptation.rho, request.param, law="paper"),
+                  control=dataclasses.replace(d.control, implementation="paper"))
     return Controller(d)
 
 

@@ -14,6 +14,7 @@ from .codegen import codegen
 from .export import export
 from .gains import gains
 from .roa import roa
+from .robustness import robustness
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -25,5 +26,5 @@ def main():
     """Delay-adaptive PDE-backstepping control of 3-D multi-agent formations."""
 
 
-for _command in (certify, check, gains, simulate, codegen, export, roa):
+for _command in (certify, check, gains, simulate, codegen, export, roa, robustness):
     main.add_command(_command)

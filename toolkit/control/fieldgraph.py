@@ -54,15 +54,27 @@ def law_modes(law: FieldLaw, u: Cx, th: Cx, gains: dict, backend: GraphBackend =
 
 
 def field_outputs(
-    law: FieldLaw, u: Cx, th: Cx, dhat, update: bool, backend: GraphBackend = GRAPH, functional: str | None = None
+    law: FieldLaw,
+    u: Cx,
+    th: Cx,
+    dhat,
+    update: bool,
+    backend: GraphBackend = GRAPH,
+    functional: str | None = None,
+    issue=None,
 ) -> dict:
     """The control law at dhat through its gains (the one implementation of the law): {"Phi":
     all N modes, "U": at the leaders, "arrays": the kernel arrays}, and with update the update
     law's "tau" (from the plain graph also "h" and "P1") and "phi_ln"; with a functional ("L2"
     or "H2") also "pieces", the totals of the Lyapunov functional's pieces
-    (`functional.field_functional`)."""
+    (`functional.field_functional`).  issue: None (the law's output is the command), or a map
+    Phi -> (command, its N modes, U), e.g. the safe implementation's filter
+    (toolkit.control.command_filter.StepFilter.issue); the update law (and the functional)
+    then read the issued command as vartheta(1)."""
     arrays = backend.kernel_arrays(law, dhat)
     Phi, Phi_all, U = law_modes(law, u, th, _law.gains(law, arrays, dhat), backend)
+    if issue is not None:
+        Phi, Phi_all, U = issue(Phi)
     out = {"Phi": Phi_all, "U": U, "arrays": arrays}
     if update:
         th = used_columns(law, th)

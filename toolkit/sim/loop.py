@@ -10,7 +10,9 @@ At every sample t_k = k Ts:
 3. one controller step returns U_k, Phi_k, tau_k and the Lyapunov functional V_k with the
    normaliser 1 + N_k; the run's update law gives Dh_{k+1} = clip(Dh_k + Ts rho Proj{tau_k / n_k})
    with n_k = 1 (adaptation.law = "paper", (equ-law1) as printed) or 1 + N_k ("normalized",
-   docs/adaptation.md): forward Euler, the clip keeps Dh in [D_lo, D_hi] exactly;
+   docs/adaptation.md): forward Euler, the clip keeps Dh in [D_lo, D_hi] exactly; with
+   implementation "safe" the command is the law through the command filter, whose states the
+   loop carries from sample to sample (toolkit.control.command_filter);
 4. the delay line stores (U_k, Phi_k), and the plant is advanced to t_{k+1} with the held input
    U(t - D), split at the kinks of the delayed hold (exact on every piece for the exact backend).
 
@@ -33,6 +35,7 @@ import time
 
 import numpy as np
 
+from ..control.command_filter import STATES
 from ..control.controller import Controller
 from ..control.evaluate import FIELDS
 from ..control.field import FieldLaw
@@ -144,8 +147,11 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
     M0, M1 = mass_matrices(Kd)
 
     line = DelayLine({f"{k}_{f}": N for k in ("U", "Phi") for f in FIELDS}, Ts, n_steps + 2, options.hold)
+    filter_state = None  # zero: nothing commanded before t = 0
     if options.initial_line == "hold":
-        line.hold_before(_held_command(d, nets, options.kernels, r))
+        held = _held_command(d, nets, options.kernels, r)
+        line.hold_before(held)
+        filter_state = {f: held[f"q_{f}"] for f in FIELDS} if d.control.implementation == "safe" else None
     adaptive = options.adaptive
     dhat = np.full(2, options.dhat if options.dhat is not None else dl.initial_estimate)
     ad = d.adaptation
@@ -212,12 +218,13 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
             break
         vt = {f: line.actuator_state(f"Phi_{f}", t, D, K) for f in FIELDS}
         try:
-            out = step(pos["u"], pos["z"], vt["u"], vt["z"], dhat, Ts)
+            out = step(pos["u"], pos["z"], vt["u"], vt["z"], dhat, Ts, filter_state)
         except NumericalOverflow as exc:
             if not diverged:
                 diverged, diverged_at, message = True, t, f"controller overflow at t = {t:.6g} s: {exc}"
             count = max(k, 1)  # this sample has no command: keep the record to the previous one
             break
+        filter_state = out.filter_next  # the safe implementation's command filter, carried
         U["u"][k], U["z"][k] = out.U["u"], out.U["z"]
         tau_k = np.array([out.tau[f] for f in FIELDS])
         rec["tau"][k] = tau_k
@@ -255,7 +262,7 @@ def simulate(design: Design, options: SimulationOptions | None = None, progress=
         design_name=d.name,
         design_digest=d.digest(),
         options={**dataclasses.asdict(options), "adaptive": adaptive, "estimate": ad.estimate, "law": ad.law,
-                 "functional": ad.functional, "scaling": ad.scaling},
+                 "functional": ad.functional, "scaling": ad.scaling, "implementation": d.control.implementation},
         delay_true=D, delay_lower=dl.lower, delay_upper=dl.upper,
         dhat_initial=float(options.dhat if options.dhat is not None else dl.initial_estimate),
         sample_time=Ts, t_end=t_end,
@@ -319,14 +326,16 @@ def initial_state(design: Design, options: SimulationOptions | None = None) -> t
 def _held_command(design: Design, nets: dict, kernels: str, r: float) -> dict:
     """The pre-switch content of the line: U = r (g_initial - g) at the leaders of ring M-1 (the
     command that kept the initial formation's leaders in place, scaled like the followers) and its
-    modal form Phi = w_M DFT(U) (vartheta(1) = w_M U, `toolkit.control.fieldgraph.leader_values`)."""
+    modal form Phi = w_M DFT(U) (vartheta(1) = w_M U, `toolkit.control.fieldgraph.leader_values`);
+    q_<field>: the safe command filter at rest on it (q1 = q2 = Phi of the computed modes)."""
     g, K = design.grid, design.grid.actuator_nodes - 1
     out = {}
     for fs in design.fields:
         net = nets[fs.name]
         U = net.physical(r * (fs.initial.profile("g", net.theta) - fs.target.profile("g", net.theta)))
-        w_M = FieldLaw(fs, g.M, g.N, K, kernels, design.delay.lower, g.tolerance).weights[-1]
-        out[f"U_{fs.name}"], out[f"Phi_{fs.name}"] = U, w_M * to_angular_modes(U)
+        law = FieldLaw(fs, g.M, g.N, K, kernels, design.delay.lower, g.tolerance)
+        out[f"U_{fs.name}"], out[f"Phi_{fs.name}"] = U, law.weights[-1] * to_angular_modes(U)
+        out[f"q_{fs.name}"] = np.tile(out[f"Phi_{fs.name}"][law.used_modes], (STATES, 1))
     return out
 
 
