@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import tomllib
 from click.testing import CliRunner
@@ -125,8 +126,8 @@ def test_batch_rows_index_resume_and_a_dying_worker(tmp_path):
     assert set(index) == {"designs", "engine", "started", "finished"} and index["finished"]
     assert index["engine"] == {"kind": "process-pool", "workers": 2}
     cert = json.loads((out / rows["good"]["certificate"]).read_text())
-    for key in ("schema_version", "digest", "conditioning", "gains", "simulations", "verdict", "reasons",
-                "wall_time_s", "toolkit_version", "casadi_version"):
+    for key in ("schema_version", "digest", "conditioning", "gains", "sampled_loop", "simulations", "roa", "verdict",
+                "reasons", "wall_time_s", "toolkit_version", "casadi_version"):
         assert key in cert, key
     assert (out / rows["good"]["report"]).is_file()
     assert not list(out.glob(".*"))  # no temporary directory left behind
@@ -134,6 +135,61 @@ def test_batch_rows_index_resume_and_a_dying_worker(tmp_path):
     again = run_batch(members, out, CertifySettings(quick=True), Engine("process-pool", workers=2), task=_crash_on)
     assert {r["name"]: r["resumed"] for r in again.rows} == {"good": True, "crash": False, "broken": False}
     assert (out / rows["good"]["certificate"]).stat().st_mtime_ns == stamp
+
+
+def _dense_radius(design, D: float) -> float:
+    """max |eig| of the implemented loop with the delay known, from dense matrices of every class
+    (independent of the analysis' argument-principle radius)."""
+    from toolkit.analysis.lagloop import LagLoop
+    from toolkit.analysis.loopmodel import CommandFilterModel, DesignLoops
+    from toolkit.analysis.timing import LoopTiming
+
+    loops, Ts = DesignLoops(design), design.simulation.sample_time
+    filt = CommandFilterModel.of(design, D, Ts, design.control.implementation)
+    r = 0.0
+    for fs in design.fields:
+        fl = loops.field(fs.name, D)
+        for j in fl.classes:
+            loop = LagLoop.build(fl, j, LoopTiming(D, Ts, loops.K, "foh"), filt)
+            r = max(r, float(np.max(np.abs(np.linalg.eigvals(loop.dense_closed())))))
+    return r
+
+
+def test_sections_agree_with_independent_computations(tmp_path):
+    """The sampled_loop rows against dense eigenvalues; the gap D/K < Ts named with a fix that
+    removes it; the roa verdict against a run of its own at r = 1; the verdict from the sections."""
+    from toolkit.certify import certify_design
+    from toolkit.model.loader import load_design
+    from toolkit.sim.loop import simulate
+    from toolkit.sim.options import SimulationOptions
+
+    d = load_design(tiny_design(tmp_path, "gap"))
+    cert = certify_design(d, tmp_path, CertifySettings(quick=True))
+    loop = cert.section("sampled_loop")
+    gaps = [row for row in loop.data["known_delay"] if not row["admissible"]]
+    K, Ts = d.grid.actuator_nodes - 1, d.simulation.sample_time
+    assert gaps and all(row["delay"] < K * Ts for row in gaps)
+    assert all(row["delay"] >= K * Ts * (1 - 1e-9) for row in loop.data["known_delay"] if row["admissible"])
+    fix = int(d.delay.lower / Ts) + 1
+    assert loop.passed is False and any(f"grid.actuator_nodes <= {fix}" in r for r in loop.reasons)
+    for row in loop.data["known_delay"]:
+        if row["admissible"]:
+            assert abs(row["spectral_radius"] - _dense_radius(d, row["delay"])) <= 1e-6 * row["spectral_radius"], row
+    assert cert.verdict == "not-certified" and any(r in cert.reasons for r in loop.reasons)
+    # the fix the reason names: every delay of [D_lo, D_hi] admissible
+    fixed = load_design(tiny_design(tmp_path, "fixed", grid={"actuator_nodes": fix}))
+    cert2 = certify_design(fixed, tmp_path, CertifySettings(quick=True))
+    rows = cert2.section("sampled_loop").data["known_delay"]
+    assert all(row["admissible"] for row in rows)
+    assert cert2.section("sampled_loop").passed == all(row["spectral_radius"] < 1 for row in rows)
+    # roa: r = 1 of the design's own law, run here with the search's settings
+    roa = cert2.section("roa")
+    own = simulate(fixed, SimulationOptions(initial_line="hold", t_end=2 * fixed.simulation.t_end, stop_ratio=1e-6,
+                                            output_interval=2 * fixed.simulation.t_end))
+    regulated = not own.diverged and own.error_total[-1] <= 1e-6 * own.error_total[0]
+    assert roa.passed == regulated and ((roa.data["radius"] or 0.0) >= 1.0) == regulated, (roa.data, own.error_total[-1])
+    required = [cert2.section(n) for n in ("conditioning", "sampled_loop", "simulations", "roa")]
+    assert (cert2.verdict == "certified") == all(s.passed for s in required)
 
 
 def test_cli_exit_codes_and_bad_invocations(tmp_path):

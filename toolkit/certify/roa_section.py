@@ -1,10 +1,11 @@
 """The certificate's `roa` section: the empirical region of attraction of the design's own update
 law (`formation roa`, docs/adaptation.md), beside the proof's Omega(0) and the certified M1.
 
-Its part of the verdict: an empirical radius of at least 1 at every delay the search uses (r = 1 is
-the design's own initial condition).  `--quick` runs the radius search at the design's delay only;
-the full certificate at three delays of [D_lo, D_hi] (`roa_delays`).  The runs are serial here: a
-certificate already runs on a worker of the batch's pool or cluster.  Beside it, what the theorem
+Its part of the verdict: an empirical radius of at least 1 at the design's delay (r = 1 is the
+design's own initial condition).  `--quick` runs r = 1 only (is the design's start inside?); the
+full certificate scans r = 0.1, 1, 10, 100 and bisects to 5 % (`formation roa --delays N` searches
+more delays; the known-delay spectrum over [D_lo, D_hi] is the sampled_loop section's).  The runs use the certificate's
+share of the batch's workers (`CertifySettings.inner_workers`; one on a Dask worker).  Beside it, what the theorem
 says: whether M1 covers the design's initial condition, Omega(0) at r = 1 against M1."""
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def roa_section(design: Design, settings: CertifySettings, context: dict) -> Sec
     """roa: the empirical radius of the design's law (worst delay), Omega(0) and M1; passes when the
     radius is at least 1."""
     law = design.adaptation.law
-    report = empirical_roa(design, (law,), delays=1 if settings.quick else 3, workers=1)
+    report = empirical_roa(design, (law,), delays=settings.roa_delays, workers=settings.inner_workers,
+                           grid=settings.roa_grid)
     doc = report.to_dict()
     entry = doc["empirical"][law]
     log10_M1 = doc["certified"]["log10_M1"]

@@ -27,10 +27,26 @@ class CertifySettings:
         A first look: coarser maps, fewer delays, no radius probing beyond r = 1.
     codegen : bool
         Add the generated C's build and its agreement with Python.
+    inner_workers : int
+        Processes a certificate may use for its independent runs (the radius search); the batch
+        gives each design its share of the workers.  The numbers do not depend on it.
     """
 
     quick: bool = False
     codegen: bool = False
+    inner_workers: int = 1
+
+    @property
+    def roa_delays(self) -> int:
+        """True delays of the radius search (`toolkit.sim.roa.roa_delays`): the design's own (the
+        spectrum over [D_lo, D_hi] is `sampled_loop`'s; `formation roa --delays N` searches more)."""
+        return 1
+
+    @property
+    def roa_grid(self) -> tuple:
+        """The radius search's scan: r = 1 only (quick: is the design's own start inside?), or
+        0.1 to the cap, refined by bisection."""
+        return (1.0,) if self.quick else (0.1, 1.0, 10.0, 100.0)
 
     @property
     def delay_points(self) -> int:

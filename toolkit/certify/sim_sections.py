@@ -97,8 +97,9 @@ def simulations_section(design: Design, settings: CertifySettings, context: dict
     ad = data[verdict_run]
     reasons = ()
     if ad["diverged"]:
-        reasons = (f"the adaptive loop ({design.adaptation.law} law) from the design's own initial condition diverged "
-                   f"at t = {ad['diverged_at']:.3g} s ({ad['message']})",)
+        law, at = design.adaptation.law, ad["diverged_at"]
+        why = f"the adaptive loop ({law} law) from the design's own initial condition diverged at t = {at:.3g} s"
+        reasons = (f"{why} ({ad['message']})",)
     notes = []
     kd = data["known_delay"]
     if not kd["regulates"]:
@@ -116,4 +117,4 @@ def simulations_section(design: Design, settings: CertifySettings, context: dict
             f"the estimate settled at Dh = {ad['dhat_final']:.4g}, not at D = {design.delay.true:g}: "
             "the loop regulates without identifying the delay"
         )
-    return Section("simulations", data, ad["regulates"], reasons, tuple(notes), _figures(design, results))
+    return Section("simulations", data, not ad["diverged"], reasons, tuple(notes), _figures(design, results))

@@ -165,12 +165,12 @@ class EmpiricalRoa:
 
 
 class _Search:
-    """One (law, D): the scan of `GRID`, then the bisection on the lattice r_s q^j, j = 0..J,
-    between the largest regulating scanned r_s (j = 0) and the next scanned r (j = J), with
-    q = (r_J / r_s)^(1/J) <= STEP."""
+    """One (law, D): the scan of its grid (`GRID` unless told), then the bisection on the lattice
+    r_s q^j, j = 0..J, between the largest regulating scanned r_s (j = 0) and the next scanned r
+    (j = J), with q = (r_J / r_s)^(1/J) <= STEP.  A scan whose top regulates is "capped" there."""
 
-    def __init__(self, law: str, D: float):
-        self.law, self.D = law, D
+    def __init__(self, law: str, D: float, grid: tuple = GRID):
+        self.law, self.D, self.grid = law, D, tuple(grid)
         self.scan: dict[float, dict] = {}
         self.bisection: list[dict] = []
         self.base = None
@@ -179,15 +179,15 @@ class _Search:
 
     def record(self, run: dict) -> float | None:
         """Take a finished run; return the next r to run, or None (still scanning, or done)."""
-        if len(self.scan) < len(GRID):
+        if len(self.scan) < len(self.grid):
             self.scan[run["r"]] = run
-            if len(self.scan) < len(GRID):
+            if len(self.scan) < len(self.grid):
                 return None
-            succ = [r for r in GRID if self.scan[r]["regulated"]]
-            if not succ or max(succ) >= CAP:
+            succ = [r for r in self.grid if self.scan[r]["regulated"]]
+            if not succ or max(succ) >= CAP or max(succ) == self.grid[-1]:  # the top of the scan: capped
                 return None
             self.base = max(succ)
-            above = min(r for r in GRID if r > self.base)
+            above = min(r for r in self.grid if r > self.base)
             self.hi = math.ceil(math.log(above / self.base) / math.log(STEP) - 1e-9)
             self.q = (above / self.base) ** (1.0 / self.hi)
         else:
@@ -198,13 +198,13 @@ class _Search:
 
     @property
     def runs(self) -> list[dict]:
-        return [self.scan[r] for r in GRID if r in self.scan] + self.bisection
+        return [self.scan[r] for r in self.grid if r in self.scan] + self.bisection
 
     def result(self) -> dict:
-        succ = [r for r in GRID if self.scan[r]["regulated"]]
-        monotone = all(self.scan[r]["regulated"] for r in GRID if succ and r <= max(succ))
+        succ = [r for r in self.grid if self.scan[r]["regulated"]]
+        monotone = all(self.scan[r]["regulated"] for r in self.grid if succ and r <= max(succ))
         if not succ:
-            radius, capped, fails = 0.0, False, GRID[0]
+            radius, capped, fails = 0.0, False, self.grid[0]
         elif self.base is None:
             radius, capped, fails = max(succ), True, None
         else:
@@ -243,7 +243,7 @@ def _executor(workers: int, initargs: tuple):
 
 
 def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | None = None, t_end: float | None = None,
-                  kernels: str = "network", compiled: bool = True, progress=None) -> EmpiricalRoa:
+                  kernels: str = "network", compiled: bool = True, progress=None, grid: tuple = GRID) -> EmpiricalRoa:
     """The empirical region of attraction (module docstring).
 
     Parameters
@@ -265,6 +265,8 @@ def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | Non
         Run the compiled step (built once, before the pool); False: the uncompiled graph.
     progress : callable, optional
         progress(done, submitted), called after every run.
+    grid : tuple of float
+        The scan's scales, increasing (default `GRID`); the bisection refines between them.
 
     Returns
     -------
@@ -278,11 +280,11 @@ def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | Non
     how = (kernels, compiled)
     step_function(design, *how)  # compile once, before the pool
     Ds = roa_delays(design, delays)
-    searches = [_Search(law, D) for law in laws for D in Ds]
+    searches = [_Search(law, D, grid) for law in laws for D in Ds]
     checks: dict[float, dict] = {}
     with _executor(workers, (design, optimum, how)) as pool:
         pending = {pool.submit(run_once, design, "normalized", D, 1.0, t_end, True, how): D for D in Ds}
-        pending.update({pool.submit(run_once, design, s.law, s.D, r, t_end, False, how): s for s in searches for r in GRID})
+        pending.update({pool.submit(run_once, design, s.law, s.D, r, t_end, False, how): s for s in searches for r in s.grid})
         done, submitted = 0, len(pending)
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -327,7 +329,8 @@ def _report(design, laws, Ds, searches, checks, optimum, t_end, workers, how, wa
                "known_delay_ratio": checks[D]["ratio"], "used": D in usable} for D in Ds]
     certified = {"M1": opt.M1, "log10_M1": opt.log10_M1,
                  "norm": "Psi1 of Theorem 1 on the network (toolkit.proof.psi1), the discrete norms of docs/adaptation.md"}
-    settings = {"grid": list(GRID), "step": STEP, "cap": CAP, "stop": STOP, "t_end": t_end, "initial_line": "hold",
+    settings = {"grid": list(searches[0].grid) if searches else list(GRID), "step": STEP, "cap": CAP, "stop": STOP,
+                "t_end": t_end, "initial_line": "hold",
                 "workers": workers, "weights": weights.to_dict(), "laws": list(laws)}
     return EmpiricalRoa(design.name, certified, empirical, delays, settings, wall)
 
