@@ -4,7 +4,7 @@
 * an 8-design sweep on 2 workers against 1 (target: >= 1.7x faster);
 * the same sweep on a Dask LocalCluster against the process pool (target: within 10 %).
 
-    python benchmarks/bench_certify.py [--design designs/lam10-delay2.toml] [--skip-dask]
+    python benchmarks/bench_certify.py [--design designs/lam12-narrow.toml] [--skip-dask]
 
 The compiled controllers are built once before the timings (the cache is part of the setup, not
 of the certificate: a batch compiles a design's C once and reuses it).
@@ -13,8 +13,10 @@ of the certificate: a batch compiles a design's C once and reuses it).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -27,7 +29,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from toolkit.certify import CertifySettings, Engine, load_sweep, run_batch
-from toolkit.certify.certificate import certify_design
 from toolkit.model.loader import load_design
 from toolkit.sim.stepper import step_function
 
@@ -40,24 +41,32 @@ def _timed(fn):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--design", default=str(ROOT / "designs" / "lam10-delay2.toml"))
+    ap.add_argument("--design", default=str(ROOT / "designs" / "lam12-narrow.toml"))
     ap.add_argument("--skip-dask", action="store_true")
     args = ap.parse_args()
     design = load_design(args.design)
     step_function(design, "network")  # compile (or load) once, outside the timings
     tmp = Path(tempfile.mkdtemp(prefix="bench-certify-"))
     try:
-        full, t_full = _timed(lambda: certify_design(design, tmp / "full", CertifySettings()))
-        _, t_quick = _timed(lambda: certify_design(design, tmp / "quick", CertifySettings(quick=True)))
-        print(f"design {design.name} ({design.grid.M} x {design.grid.N}): verdict {full.verdict}")
-        print(f"  full certificate  {t_full:7.1f} s   (target <= 30 s)   stages: "
-              + ", ".join(f"{s.name} {s.seconds:.1f}" for s in full.sections))
-        print(f"  --quick           {t_quick:7.1f} s   ratio full/quick = {t_full / t_quick:.2f}")
+        # as a user runs it: the command in a fresh process (imports, kernels and caches included;
+        # the compiled C is in the cache already), one design, 1 or 2 workers, full and --quick
+        print(f"design {design.name} ({design.grid.M} x {design.grid.N})")
+        times = {}
+        for label, extra in (("full, --workers 1", ["--workers", "1"]), ("full, --workers 2", ["--workers", "2"]),
+                             ("--quick, --workers 1", ["--workers", "1", "--quick"])):
+            out = tmp / label.replace(" ", "").replace(",", "-")
+            cmd = [sys.executable, "-m", "toolkit.cli", "certify", args.design, "--out", str(out), "--quiet", *extra]
+            proc, times[label] = _timed(lambda cmd=cmd: subprocess.run(cmd, capture_output=True, text=True, check=False))
+            cert = json.loads(next(out.glob("*/certificate.json")).read_text())
+            print(f"  {label:22s} {times[label]:6.1f} s  (target <= 30 s; exit {proc.returncode}, {cert['verdict']})  stages: "
+                  + ", ".join(f"{k} {v:.1f}" for k, v in cert["stages"].items()))
+        print(f"  ratio full/quick (1 worker) = {times['full, --workers 1'] / times['--quick, --workers 1']:.2f}, "
+              f"full 1 worker / 2 workers = {times['full, --workers 1'] / times['full, --workers 2']:.2f}")
 
         sweep_file = tmp / "sweep.toml"
         sweep_file.write_text(
             f'name = "bench"\nbase = "{Path(args.design).resolve()}"\n[axes]\n'
-            '"delay.initial_estimate" = { start = 2.0, stop = 4.0, num = 4 }\n"adaptation.rho" = [0.05, 0.1]\n'
+            '"delay.initial_estimate" = { start = 0.45, stop = 0.75, num = 4 }\n"adaptation.rho" = [0.05, 0.1]\n'
         )
         sweep = load_sweep(sweep_file)
         members = list(sweep.members)

@@ -32,7 +32,7 @@ def _delays(design: Design, points: int) -> np.ndarray:
     return np.unique(np.append(np.linspace(dl.lower, dl.upper, points), dl.true))
 
 
-def _spectrum_figure(design: Design, rows: list[dict]) -> Figure:
+def _spectrum_figure(design: Design, rows: list[dict], limit: float) -> Figure:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -43,13 +43,13 @@ def _spectrum_figure(design: Design, rows: list[dict]) -> Figure:
     fig, ax = plt.subplots(figsize=(7, 3.2))
     ok = np.isfinite(rad)
     ax.plot(D[ok], rad[ok], "o-", label="known-delay spectral radius")
-    for d in D[~ok]:
-        ax.axvline(d, color="0.8", lw=6, zorder=0)
+    if not ok.all():
+        ax.axvspan(design.delay.lower, limit, color="0.85", zorder=0, label="D/K < Ts: not defined")
     ax.axhline(1.0, color="k", lw=1, ls="--", label="r = 1")
     ax.axvline(design.delay.true, color="k", lw=0.8, ls=":", label="design's D")
     ax.set_xlabel("true delay D = Dh [s]")
     ax.set_ylabel("spectral radius r")
-    ax.set_title(f"{design.name}: the implemented loop with the delay known (grey: D/K < Ts)")
+    ax.set_title(f"{design.name}: the loop as implemented, delay known")
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     return Figure("sampled_loop_spectrum.png", "Spectral radius of the implemented loop, delay known, over [D_lo, D_hi]", png(fig))
@@ -124,5 +124,5 @@ def sampled_loop_section(design: Design, settings: CertifySettings, context: dic
         "robustness_map": rmap.to_dict()["map"],
         "stable_delays_at_dhat0": {"dhat": dl.initial_estimate, "intervals": stable_at_dh0},
     }
-    figures = (_spectrum_figure(design, rows), *_file_figures(design, loops, own, rmap))
+    figures = (_spectrum_figure(design, rows, K * Ts), *_file_figures(design, loops, own, rmap))
     return Section("sampled_loop", data, not reasons, tuple(reasons), tuple(notes), figures)

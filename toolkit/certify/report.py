@@ -100,6 +100,8 @@ def _design_rows(d: dict) -> list:
         ("sample time Ts, t_end", f"{sim['sample_time']:g} s, {sim['t_end']:g} s"),
         ("series tolerance", f"{g['tolerance']:g}"),
     ]
+    if "control" in d:
+        rows.append(("implementation of the law", ", ".join(f"{k} = {v}" for k, v in d["control"].items())))
     for f in ("u", "z"):
         t = d[f]["target"]
         rows.append((f"{f}: lam, beta (target)", f"{cplx(t['lam'])}, {cplx(t['beta'])}"))

@@ -28,7 +28,7 @@ __all__ = ["BoundStep", "controller_design", "step_function"]
 
 
 def controller_design(design: Design) -> Design:
-    """The design as the simulator's controller step sees it: delay.true and
+    """The design as the simulator's controller step sees it: its name, delay.true and
     delay.initial_estimate at delay.lower, [simulation] fixed, and the normalised law (its step
     measures V; the run's own law is applied by the simulator).
 
@@ -46,6 +46,7 @@ def controller_design(design: Design) -> Design:
     dl = design.delay
     ts = min(dl.lower, 1.0)
     return design.replace(
+        name="controller",  # a sweep's members over delay.true or [simulation] share one build
         delay=DelaySpec(true=dl.lower, lower=dl.lower, upper=dl.upper, initial_estimate=dl.lower),
         simulation=SimulationSpec(t_end=1.0, sample_time=ts),
         adaptation=dataclasses.replace(design.adaptation, law="normalized"),
