@@ -49,19 +49,17 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench-certify-"))
     try:
         # as a user runs it: the command in a fresh process (imports, kernels and caches included;
-        # the compiled C is in the cache already), one design, 1 or 2 workers, full and --quick
+        # the compiled C is in the cache already), one design, full and --quick
         print(f"design {design.name} ({design.grid.M} x {design.grid.N})")
         times = {}
-        for label, extra in (("full, --workers 1", ["--workers", "1"]), ("full, --workers 2", ["--workers", "2"]),
-                             ("--quick, --workers 1", ["--workers", "1", "--quick"])):
+        for label, extra in (("full", ["--workers", "1"]), ("--quick", ["--workers", "1", "--quick"])):
             out = tmp / label.replace(" ", "").replace(",", "-")
             cmd = [sys.executable, "-m", "toolkit.cli", "certify", args.design, "--out", str(out), "--quiet", *extra]
             proc, times[label] = _timed(lambda cmd=cmd: subprocess.run(cmd, capture_output=True, text=True, check=False))
             cert = json.loads(next(out.glob("*/certificate.json")).read_text())
             print(f"  {label:22s} {times[label]:6.1f} s  (target <= 30 s; exit {proc.returncode}, {cert['verdict']})  stages: "
                   + ", ".join(f"{k} {v:.1f}" for k, v in cert["stages"].items()))
-        print(f"  ratio full/quick (1 worker) = {times['full, --workers 1'] / times['--quick, --workers 1']:.2f}, "
-              f"full 1 worker / 2 workers = {times['full, --workers 1'] / times['full, --workers 2']:.2f}")
+        print(f"  ratio full/quick = {times['full'] / times['--quick']:.2f}")
 
         sweep_file = tmp / "sweep.toml"
         sweep_file.write_text(

@@ -10,7 +10,6 @@ which must be on a file system they share."""
 
 from __future__ import annotations
 
-import dataclasses
 import multiprocessing as mp
 import os
 import queue
@@ -48,13 +47,13 @@ class Engine:
 def _child(task, member, out_dir, settings, results, stages) -> None:
     """A worker process: one design, its row on the results queue, its stages on the other."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
-    os.setpgrp()  # a group of its own, with any processes it starts: the parent stops them together
+    os.setpgrp()  # a group of its own, with any process it starts (a compiler): stopped together
     row = task(member, out_dir, settings, lambda name, sec: stages.put((name, sec)))
     results.put((member.name, row))
 
 
 def _stop_group(p) -> None:
-    """SIGTERM to a worker's process group (it and the pool of its radius search)."""
+    """SIGTERM to a worker's process group (it, and a compiler it runs for --codegen)."""
     try:
         os.killpg(p.pid, signal.SIGTERM)
     except (ProcessLookupError, PermissionError):
@@ -99,18 +98,13 @@ def run_local(
         raise ToolkitError("--workers must be at least 1")
     ctx = mp.get_context("spawn")
     results, stages = ctx.Queue(), ctx.Queue()
-    # the designs' share of the workers for their own independent runs (a batch of one design on
-    # two workers runs its radius search on two processes); a design that has a share starts them,
-    # so its process may not be daemonic (the finally below stops it, and its pool ends with it)
-    settings = dataclasses.replace(settings, inner_workers=max(1, workers // max(1, len(members))))
-    daemon = settings.inner_workers == 1
     pending = list(members)
     running: dict[str, tuple] = {}
     try:
         while pending or running:
             while pending and len(running) < workers:
                 m = pending.pop(0)
-                p = ctx.Process(target=_child, args=(task, m, out_dir, settings, results, stages), daemon=daemon)
+                p = ctx.Process(target=_child, args=(task, m, out_dir, settings, results, stages), daemon=True)
                 p.start()
                 running[m.name] = (p, m)
             try:

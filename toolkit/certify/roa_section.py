@@ -3,10 +3,12 @@ law (`formation roa`, docs/adaptation.md), beside the proof's Omega(0) and the c
 
 Its part of the verdict: an empirical radius of at least 1 at the design's delay (r = 1 is the
 design's own initial condition).  `--quick` runs r = 1 only (is the design's start inside?); the
-full certificate scans r = 0.1, 1, 10, 100 and bisects to 5 % (`formation roa --delays N` searches
-more delays; the known-delay spectrum over [D_lo, D_hi] is the sampled_loop section's).  The runs use the certificate's
-share of the batch's workers (`CertifySettings.inner_workers`; one on a Dask worker).  Beside it, what the theorem
-says: whether M1 covers the design's initial condition, Omega(0) at r = 1 against M1."""
+full certificate scans r = 0.1, 1, 10, 100 and bisects to 5 % (`formation roa --delays N`
+searches more delays; the known-delay spectrum over [D_lo, D_hi] is the sampled_loop section's).
+The runs are serial: a certificate runs on one worker of the batch (a process of the pool or a
+Dask worker); measured, a pool of two for one design's search saved nothing (its start-up cost
+what the parallel runs gained).  Beside it, what the theorem says: whether M1 covers the
+design's initial condition, Omega(0) at the radius against M1."""
 
 from __future__ import annotations
 
@@ -45,7 +47,7 @@ def roa_section(design: Design, settings: CertifySettings, context: dict) -> Sec
     """roa: the empirical radius of the design's law (worst delay), Omega(0) and M1; passes when the
     radius is at least 1."""
     law = design.adaptation.law
-    report = empirical_roa(design, (law,), delays=settings.roa_delays, workers=settings.inner_workers,
+    report = empirical_roa(design, (law,), delays=settings.roa_delays, workers=1,
                            grid=settings.roa_grid)
     doc = report.to_dict()
     entry = doc["empirical"][law]

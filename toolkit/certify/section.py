@@ -27,14 +27,10 @@ class CertifySettings:
         A first look: coarser maps, fewer delays, no radius probing beyond r = 1.
     codegen : bool
         Add the generated C's build and its agreement with Python.
-    inner_workers : int
-        Processes a certificate may use for its independent runs (the radius search); the batch
-        gives each design its share of the workers.  The numbers do not depend on it.
     """
 
     quick: bool = False
     codegen: bool = False
-    inner_workers: int = 1
 
     @property
     def roa_delays(self) -> int:
