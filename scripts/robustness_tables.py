@@ -39,9 +39,10 @@ from toolkit.sim.options import SimulationOptions
 
 DOC = ROOT / "docs" / "robustness.md"
 #: The designs table holds every file of designs/ (the first four are the studies' designs; the last
-#: three came with the normalised update law: docs/verification.md section 6).
+#: three came with the normalised update law: docs/verification.md section 6; lam12-narrow with the
+#: certification, docs/certification.md).
 SHIPPED = ("lam12-delay05", "lam10-delay2", "complex-spiral", "lam14-delay1", "paper",
-           "lam12-delay05-ts009", "lam11-delay04-dhi", "lam12-delay03-dhi")
+           "lam12-delay05-ts009", "lam11-delay04-dhi", "lam12-delay03-dhi", "lam12-narrow")
 SAFE_FOR = ("lam12-delay05", "lam10-delay2", "complex-spiral")
 #: p = D/(K Ts) of the scans: 1 to 3 in steps of 0.1 (the weak spot is just above 1), then up to 20
 SCAN = tuple(np.round(np.concatenate([np.arange(1.0, 3.0001, 0.1), [1.02, 1.05, 20 / 7, 3.5, 5, 7.3, 10, 15, 20]]), 6))

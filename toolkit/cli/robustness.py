@@ -8,7 +8,6 @@ stderr naming the option, nothing written).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -22,11 +21,9 @@ from rich.table import Table
 
 from ..analysis.certificate import point_arguments, sampled_loop_certificate
 from ..analysis.figures import plot_bode, plot_map, plot_nyquist
-from ..analysis.lagloop import LagLoop
-from ..analysis.loopmodel import CommandFilterModel, DesignLoops
-from ..analysis.margins import frequency_grid, mode_margins
+from ..analysis.loopmodel import DesignLoops
+from ..analysis.report import field_margins, margins_summary, worst_mode_response
 from ..analysis.robustness import robustness_map
-from ..analysis.timing import LoopTiming
 from ..exceptions import AnalysisError, ToolkitError
 from ..model.design import IMPLEMENTATIONS
 from .common import fail, jsonable, read_design
@@ -75,15 +72,7 @@ def robustness(design_path, as_json, delay, dhat, implementation, with_map, poin
     try:
         loops = DesignLoops(design)
         cert = sampled_loop_certificate(design, D, Dh, Ts, impl, loops=loops)
-        margins, done = {}, {}
-        for fs in design.fields:  # each field's worst mode; fields with equal parameters share it
-            key = (complex(fs.target.lam), complex(fs.target.beta))
-            if key in done:
-                margins[fs.name] = dataclasses.replace(done[key], field=fs.name)
-                continue
-            own = sampled_loop_certificate(design, D, Dh, Ts, impl, loops=loops, fields=(fs.name,))
-            margins[fs.name] = done[key] = mode_margins(design, fs.name, own.worst[1], D, Dh, Ts, impl, loops=loops,
-                                                        radius=own.spectral_radius)
+        margins = field_margins(design, cert, loops)
         rmap = None
         if with_map or out_dir is not None:
             rmap = robustness_map(design, points=points or 21, sample_time=Ts, implementation=impl, dhat=Dh)
@@ -96,7 +85,7 @@ def robustness(design_path, as_json, delay, dhat, implementation, with_map, poin
         "implementation": impl,
         "point": {k: v for k, v in cert.to_dict().items()
                   if k in ("delay", "dhat", "stable", "spectral_radius", "decay_rate", "worst")},
-        "margins": {name: _margins(m) for name, m in margins.items()},
+        "margins": {name: margins_summary(m) for name, m in margins.items()},
     }
     if with_map:
         report.update({k: v for k, v in rmap.to_dict().items() if k in ("map", "stable_delays")})
@@ -107,15 +96,6 @@ def robustness(design_path, as_json, delay, dhat, implementation, with_map, poin
         click.echo(json.dumps(jsonable(report), indent=2))
         return
     _print(design, report, cert)
-
-
-def _margins(m) -> dict:
-    """The issue's keys of one field's margins; the delay margin of a loop already unstable at D is
-    null (no extra delay is tolerated, not even none)."""
-    d = m.to_dict()
-    delay = d["delay"]["seconds"]
-    return {"mode": d["mode"], "gain": {"lower": d["gain"]["lower"], "upper": d["gain"]["upper"]},
-            "phase": d["phase"]["degrees"], "disk": d["disk"]["alpha"], "delay": None if math.isnan(delay) else delay}
 
 
 def _check_writable(out: Path) -> None:
@@ -129,12 +109,7 @@ def _check_writable(out: Path) -> None:
 
 def _write_figures(out: Path, design, loops, cert, rmap) -> list[str]:
     """The three figures into a temporary folder inside out, moved into place when all exist."""
-    name, n = cert.worst
-    timing = LoopTiming(cert.delay, cert.sample_time, loops.K, cert.hold)
-    filt = CommandFilterModel.of(design, cert.dhat, cert.sample_time, cert.implementation)
-    loop = LagLoop.build(loops.field(name, cert.dhat), n, timing, filt)
-    w, L = frequency_grid(loop)
-    title = f"{design.name}: {name}, n = {n}, D = {cert.delay:g}, Dh = {cert.dhat:g} ({cert.implementation})"
+    w, L, title = worst_mode_response(design, loops, cert)
     tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
     try:
         files = [plot_map(rmap, tmp / "robustness_map.png").name, plot_nyquist(w, L, title, tmp / "nyquist.png").name,
