@@ -6,21 +6,28 @@ from the built-in class a caller would catch without knowing the toolkit (`Value
 input, `ArithmeticError` for a number that left double precision, `RuntimeError` for a failed
 build), so ``except ValueError`` keeps working.
 
+`Interrupted` is the one class here that is not a `ToolkitError`: it is how SIGTERM (and SIGINT)
+unwinds a command while `toolkit.io.interruptible` is in force, a `KeyboardInterrupt` so that
+``except Exception`` never swallows it.
+
 Nothing here imports the rest of the toolkit: every layer may import this module.
 """
 
 from __future__ import annotations
 
 __all__ = [
+    "BudgetError",
     "CodegenError",
     "CompilerNotFound",
     "CompilerWarning",
     "ConditionError",
     "DelayError",
     "DesignError",
+    "Interrupted",
     "KernelError",
     "NormError",
     "NumericalOverflow",
+    "OutputError",
     "SimulationError",
     "ToolkitError",
 ]
@@ -48,6 +55,11 @@ class _KeyedError(ToolkitError):
 
 class DesignError(_KeyedError, ValueError):
     """A design file (or a design derived from one) is invalid; `key` is the dotted TOML key."""
+
+
+class BudgetError(DesignError):
+    """A design (or an option) needs more memory than the limit allows, estimated before anything
+    is allocated (toolkit.model.budget); `key` names what drives the estimate."""
 
 
 class SimulationError(_KeyedError, ValueError):
@@ -80,6 +92,23 @@ class CodegenError(_KeyedError, RuntimeError):
 
 class CompilerNotFound(CodegenError):
     """No C compiler on this machine (or the one asked for does not exist)."""
+
+
+class OutputError(_KeyedError, OSError):
+    """An output directory cannot be written (not a directory, not writable, holding other files,
+    or being written by another run); `key` names the option (``--out``) or argument."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived while `toolkit.io.interruptible` was in force: the run unwinds
+    (staging directories are removed, the previous output stays).  `signum` is the signal."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"signal {self.signum}")
+
+    def __reduce__(self):
+        return type(self), (self.signum,)
 
 
 class CompilerWarning(UserWarning):

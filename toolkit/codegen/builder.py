@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..exceptions import CodegenError, CompilerNotFound
-from .files import files_intact, read_json, sha, write_atomic
+from ..io import write_atomic
+from .files import files_intact, read_json, sha
 from .writer import BUILD_OUTPUTS, BUILD_STAMP, DEFAULT_OPT, STAMP, STRICT_FLAGS
 
 __all__ = ["BuildResult", "build", "find_compiler", "optimisation_flags"]

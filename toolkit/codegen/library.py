@@ -5,7 +5,6 @@ with a `CompilerWarning` when no C compiler is found."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 import tempfile
@@ -15,6 +14,7 @@ from pathlib import Path
 import casadi as ca
 
 from ..exceptions import CodegenError, CompilerNotFound, CompilerWarning
+from ..io import default_cache_dir, exclusive_lock
 from ..model.design import Design
 from .builder import build, find_compiler
 from .files import read_json
@@ -66,33 +66,11 @@ def load(out_dir) -> ca.Function:
     return fn
 
 
-def default_cache_dir() -> Path:
-    """$FORMATION_CACHE, else ~/.cache/formation-toolkit."""
-    env = os.environ.get("FORMATION_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "formation-toolkit"
-
-
 def cache_entry(design: Design, kernels: str = "network", function: str = "step", cache_dir=None) -> Path:
     """<cache>/codegen/<function>-<kernels>-<key[:20]>: where compiled_controller builds."""
     parts = codegen_key(design, kernels, function)
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     return root / "codegen" / f"{parts['function']}-{kernels}-{parts['key'][:20]}"
-
-
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive lock between processes building the same cache entry."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        yield
-        return
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 _COMPILED: dict[str, ca.Function] = {}
@@ -134,7 +112,7 @@ def compiled_controller(
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CodegenError("cache_dir", f"cannot create {out.parent} ({exc.strerror})") from None
-    with _locked(out.parent / f"{out.name}.lock"):
+    with exclusive_lock(out, key="cache_dir", wait=True):  # another process building it: wait, then reuse
         generate(design, out, kernels, function)
         build(out, cc)
         fn = load(out)

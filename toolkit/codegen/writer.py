@@ -1,18 +1,16 @@
 """Generate the C of one controller variant: CasADi's CodeGenerator output, its header, a wrapper
 translation unit, a Makefile, the benchmark harness main.c, example inputs and a README on
 embedding, with codegen.json (the key: toolkit.codegen.key) beside them.  An unchanged key means
-the files are reused, not rewritten.  Build and load are in toolkit.codegen.builder and .library.
+the files are reused, not rewritten; a changed one means a new directory, staged beside out_dir
+and swapped in whole (toolkit.io: the old sources and their build go together).  Build and load are in toolkit.codegen.builder and .library.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import os
 import re
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +18,9 @@ from pathlib import Path
 import casadi as ca
 
 from ..exceptions import CodegenError
+from ..io import check_destination, output_directory
 from ..model.design import Design
-from .files import files_intact, prepare_out_dir, read_json, sha, umask
+from .files import files_intact, read_json, sha
 from .functions import (
     controller,
     describe,
@@ -128,7 +127,7 @@ def generate(
     out_dir = Path(out_dir)
     fname = function_name(function)
     parts = codegen_key(design, kernels, function)
-    prepare_out_dir(out_dir)
+    check_destination(out_dir, "--out", STAMP)  # before the graph is built: a bad --out fails fast
     old = read_json(out_dir / STAMP)
     if not force and old and old.get("key") == parts["key"] and files_intact(out_dir, old):
         s = old["stats"]
@@ -147,9 +146,9 @@ def generate(
     t0 = time.perf_counter()
     fn = generated_function(design, kernels, function)
     c = controller(design, kernels)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    os.chmod(tmp, 0o777 & ~umask())
-    try:
+    # no lock here: the command (cli.codegen) and the cache (library.compiled_controller) hold theirs
+    with output_directory(out_dir, key="--out", marker=STAMP, lock=False) as staged:
+        tmp = staged.path
         cg = ca.CodeGenerator(f"{fname}.c", {"with_header": True})
         cg.add(fn)
         cg.generate(str(tmp) + os.sep)
@@ -207,9 +206,6 @@ def generate(
             name_out=fn.name_out(),
         )
         (tmp / STAMP).write_text(json.dumps(stamp, indent=2, sort_keys=True), encoding="utf-8")
-        _move_into_place(tmp, out_dir, fname)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return GenerateResult(
         out_dir,
         parts["key"],
@@ -222,17 +218,3 @@ def generate(
         work,
     )
 
-
-def _move_into_place(tmp: Path, out_dir: Path, fname: str) -> None:
-    """Rename the finished directory into place, or (out_dir exists) drop the old stamp and
-    build outputs, move file by file and the stamp last: a stamp means a complete set."""
-    if not out_dir.exists():
-        os.rename(tmp, out_dir)
-        return
-    for name in (STAMP, BUILD_STAMP, *(p.format(f=fname) for p in BUILD_OUTPUTS)):
-        with contextlib.suppress(FileNotFoundError):
-            (out_dir / name).unlink()
-    for p in sorted(tmp.iterdir()):
-        if p.name != STAMP:
-            os.replace(p, out_dir / p.name)
-    os.replace(tmp / STAMP, out_dir / STAMP)
