@@ -8,6 +8,10 @@ The public entry points, in the order data flows through them (docs/architecture
     ctrl = toolkit.Controller(design)                         # control law + update law (control)
     run = toolkit.simulate(design)                            # the closed loop (sim)
     toolkit.generate(design, "out/")                          # C of the controller step (codegen)
+    toolkit.check_budget(design, "simulate")                  # memory and time, before allocating
+
+Every command checks its budget first (toolkit.sim.budget; docs/reliability.md) and writes its
+output directory whole or not at all (toolkit.io).
 
 Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.exceptions).
 """
@@ -15,22 +19,28 @@ Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.e
 from .codegen import BuildResult, GenerateResult, build, compiled_controller, generate, load
 from .control import FUNCTIONS, Controller, FieldEvaluation, StepOutput
 from .exceptions import (
+    BudgetError,
     CodegenError,
     CompilerNotFound,
     CompilerWarning,
     ConditionError,
     DelayError,
     DesignError,
+    Interrupted,
     KernelError,
     NormError,
     NumericalOverflow,
+    OutputError,
     SimulationError,
     ToolkitError,
 )
 from .kernels import Kernels, NetworkKernels
 from .model import Design, load_design, parse_design
+from .model.budget import Budget
 from .proof import CheckReport, GainsReport, check_design, gains_report
 from .sim import SimulationOptions, SimulationResult, run_scenario, simulate
+from .sim.budget import check_budget, command_budget
+from .sim.outputs import run_fingerprint
 
 __all__ = [
     "load_design",
@@ -50,6 +60,10 @@ __all__ = [
     "run_scenario",
     "SimulationOptions",
     "SimulationResult",
+    "run_fingerprint",
+    "check_budget",
+    "command_budget",
+    "Budget",
     "generate",
     "build",
     "load",
@@ -64,6 +78,9 @@ __all__ = [
     "NormError",
     "DelayError",
     "NumericalOverflow",
+    "BudgetError",
+    "OutputError",
+    "Interrupted",
     "CodegenError",
     "CompilerNotFound",
     "CompilerWarning",

@@ -5,6 +5,7 @@ templates), and its SHA-256.  An unchanged key means the files are reused, not r
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib.util
 import json
@@ -44,9 +45,11 @@ def _module_path(name: str) -> Path | None:
     return None
 
 
-def source_files() -> list[Path]:
+@functools.cache
+def source_files() -> tuple[Path, ...]:
     """Every toolkit module that builds the generated graph: toolkit.codegen.functions and what it
-    imports, transitively.  Its digest is part of the key, so editing the graph regenerates the C."""
+    imports, transitively.  Its digest is part of the key, so editing the graph regenerates the C.
+    The list is found once per process (its files are hashed at every call)."""
     seen: dict[str, Path] = {}
     todo = ["toolkit.codegen.functions"]
     while todo:
@@ -61,7 +64,7 @@ def source_files() -> list[Path]:
                 base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
                 todo.append(base)
                 todo.extend(f"{base}.{a.name}" for a in node.names)  # `from . import law`
-    return sorted(set(seen.values()))
+    return tuple(sorted(set(seen.values())))
 
 
 def _digest_files(paths) -> str:

@@ -2,13 +2,17 @@
 
 Every error names the key it is about and says why, on one line
 (`DesignError: delay.lower: must be below delay.upper (4 >= 0.1)`).  The CLI turns it into exit
-code 2 without a traceback.  The schema is in docs/design-files.md and in the module docstring
+code 2 without a traceback.  Before `validate` computes anything on the agent grid, the grid's
+sizes are held against the memory limit (toolkit.model.budget.design_budget): an oversized design
+is refused by arithmetic on its sizes, before any array exists.  The schema is in docs/design-files.md and in the module docstring
 of `toolkit.model.design`.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -16,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import DesignError
+from .budget import design_budget
 from .design import (
     AdaptationSpec,
     ConditionsSpec,
@@ -38,6 +43,12 @@ __all__ = ["load_design", "parse_design"]
 _TOP_KEYS = {"name", "delay", "adaptation", "u", "z", "grid", "simulation", "conditions"}
 
 
+def _quoted(k: str) -> str:
+    """A key as TOML writes it: bare when it can be, else a quoted string (so "" or "a.b" stay
+    visible and unambiguous in the message)."""
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
 def _table(parent: dict, key: str, required: set[str], optional: set[str] = frozenset(), path: str = "") -> dict:
     path = path or key
     if key not in parent:
@@ -47,7 +58,7 @@ def _table(parent: dict, key: str, required: set[str], optional: set[str] = froz
         raise DesignError(path, f"must be a table, got {type(t).__name__}")
     for k in t:
         if k not in required and k not in optional:
-            raise DesignError(f"{path}.{k}", "unknown key")
+            raise DesignError(f"{path}.{_quoted(k)}", "unknown key")
     for k in sorted(required):
         if k not in t:
             raise DesignError(f"{path}.{k}", "missing key")
@@ -94,12 +105,12 @@ def _fourier(value: Any, key: str, real_field: bool) -> tuple[tuple[int, complex
         try:
             n = int(k)
         except ValueError:
-            raise DesignError(f"{key}.{k}", "Fourier mode must be an integer") from None
+            raise DesignError(f"{key}.{_quoted(k)}", "Fourier mode must be an integer") from None
         if str(n) != k.strip().lstrip("+"):
-            raise DesignError(f"{key}.{k}", "Fourier mode must be an integer")
+            raise DesignError(f"{key}.{_quoted(k)}", "Fourier mode must be an integer")
         if n in out:
-            raise DesignError(f"{key}.{k}", "Fourier mode given twice")
-        out[n] = _complex(v, f"{key}.{k}", allow_complex=True)
+            raise DesignError(f"{key}.{_quoted(k)}", "Fourier mode given twice")
+        out[n] = _complex(v, f"{key}.{_quoted(k)}", allow_complex=True)
     if real_field:
         for n, v in out.items():
             partner = out.get(-n, 0.0)
@@ -131,7 +142,7 @@ def _field(doc: dict, name: str, complex_valued: bool) -> FieldSpec:
     )
 
 
-def parse_design(doc: dict, source: str = "") -> Design:
+def parse_design(doc: dict, source: str = "", max_memory=None) -> Design:
     """Build and validate a Design from a parsed TOML document.
 
     Parameters
@@ -140,6 +151,9 @@ def parse_design(doc: dict, source: str = "") -> Design:
         The document as `tomllib.loads` returns it (tables as dicts).
     source : str
         Where it came from (kept in `Design.source`, left out of the digest).
+    max_memory : str or float, optional
+        The memory limit the agent grid is held against (toolkit.model.budget.memory_limit;
+        default a third of this machine's memory).
 
     Returns
     -------
@@ -150,7 +164,7 @@ def parse_design(doc: dict, source: str = "") -> Design:
         raise DesignError("(top level)", "must be a TOML table")
     for k in doc:
         if k not in _TOP_KEYS:
-            raise DesignError(k, "unknown key")
+            raise DesignError(_quoted(k), "unknown key")
     if "name" not in doc:
         raise DesignError("name", "missing key")
     if not isinstance(doc["name"], str) or not doc["name"].strip():
@@ -195,17 +209,20 @@ def parse_design(doc: dict, source: str = "") -> Design:
         conditions=conditions,
         source=source,
     )
+    design_budget(design, max_memory).enforce()  # sizes only: before validate allocates
     validate(design)
     return design
 
 
-def load_design(path) -> Design:
+def load_design(path, max_memory=None) -> Design:
     """Read and validate a design file (TOML; keys in docs/design-files.md).
 
     Parameters
     ----------
     path : str or os.PathLike
         The design file.
+    max_memory : str or float, optional
+        The memory limit the agent grid is held against (see `parse_design`).
 
     Returns
     -------
@@ -231,4 +248,4 @@ def load_design(path) -> Design:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError("(toml)", f"malformed TOML: {exc}") from None
-    return parse_design(doc, source=str(path))
+    return parse_design(doc, source=str(path), max_memory=max_memory)

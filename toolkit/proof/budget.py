@@ -1,0 +1,100 @@
+"""The resource budgets of `formation check` and `formation gains` (toolkit.model.budget).
+
+check: `check_design` builds, one field at a time, the continuum kernels (at most
+`Kernels.max_terms` series terms) and the network-exact kernels, whose backstepping matrix and its
+inverse are (m+1) x m complex (m = M - 2) and formed by an m-step recursion over a dense m x m
+chain (8 m^3 flops) and an LU inverse; then the kernel peaks of every unstable angular mode
+(4 x 401 points of an m-term series per mode) and the two formations on the agent grid.
+
+gains: the kernel norms (continuum kernels only: the grid does not enter), the paper's bounds on a
+dense grid and the M1 optimiser; its cost does not depend on the design's sizes (measured 28 MB
+and 10-20 s on the reference machine), so it is a constant scaled by the measured rate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.budget import (
+    Budget,
+    MemoryItem,
+    dominant_grid_key,
+    formation_bytes,
+    kernel_matrix_bytes,
+    machine_rates,
+    memory_limit,
+)
+
+__all__ = ["REFERENCE_MATMUL", "check_budget_of", "gains_budget_of", "unstable_mode_bound"]
+
+#: The dense-matmul rate of the reference machine (flop/s, `machine_rates`) on which the fixed
+#: costs below were measured; another machine's costs scale by REFERENCE_MATMUL / its rate.
+REFERENCE_MATMUL = 5.5e10
+_GAINS_SECONDS = 15.0  # formation gains on the reference machine (3 designs: 10-20 s)
+_GAINS_BYTES = 60e6  # measured 28 MB above the baseline; ipopt's work arrays vary with the start
+_CHECK_SECONDS = 0.2  # the continuum kernels, the report, the formations at M = 51
+_RECURSION_EFFICIENCY = 0.125  # the recursion's vector-matrix products run at 1/8 of the batched rate
+
+
+def unstable_mode_bound(design) -> int:
+    """How many angular modes |n| <= N/2 can be open-loop unstable: Re lam' - pi^2 - n^2 > 0
+    (the continuum rate, an upper bound of the network's), for the field with the larger lam'."""
+    top = max(complex(fs.lam_prime).real for fs in design.fields) - np.pi**2
+    if top <= 0:
+        return 1
+    return int(min(design.grid.N // 2 + 1, np.floor(np.sqrt(top)) + 1))
+
+
+def check_budget_of(design, max_memory=None) -> Budget:
+    """The budget of `formation check` (module docstring).
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    max_memory : str or float, optional
+        The limit (toolkit.model.budget.memory_limit).
+
+    Returns
+    -------
+    Budget
+        Phase "run": the network-exact kernel matrices of one field and the formations.
+    """
+    g = design.grid
+    M, N = int(g.M), int(g.N)
+    m = float(M - 2)
+    items = (
+        MemoryItem("the network-exact backstepping matrices (m x m complex, m = M - 2)", "grid.M", f"{M} rings",
+                   kernel_matrix_bytes(M)),
+        MemoryItem("the formations on the agent grid", dominant_grid_key(M, N), f"{M} x {N} agents", formation_bytes(M, N)),
+    )
+    rates = machine_rates()
+    recursion = 2 * 8.0 * m**3
+    inverse = 2 * 10.0 * m**3
+    peaks = 2 * 2 * 4 * unstable_mode_bound(design) * 401 * m * 40.0
+    seconds = (
+        _CHECK_SECONDS * REFERENCE_MATMUL / rates["matmul_flops"]
+        + recursion / (_RECURSION_EFFICIENCY * rates["matvec_flops"])
+        + inverse / rates["matmul_flops"]
+        + peaks / rates["matvec_flops"]
+    )
+    return Budget("check", items, memory_limit(max_memory), flops=recursion + inverse + peaks, seconds=seconds)
+
+
+def gains_budget_of(design, max_memory=None) -> Budget:
+    """The budget of `formation gains`: a constant (module docstring).
+
+    Parameters
+    ----------
+    design : Design
+        The design (its sizes do not enter).
+    max_memory : str or float, optional
+        The limit.
+
+    Returns
+    -------
+    Budget
+    """
+    items = (MemoryItem("the kernel norms and the M1 optimiser", "conditions", "the proof's constants", _GAINS_BYTES),)
+    seconds = _GAINS_SECONDS * REFERENCE_MATMUL / machine_rates()["matmul_flops"]
+    return Budget("gains", items, memory_limit(max_memory), seconds=seconds)
