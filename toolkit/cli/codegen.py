@@ -1,7 +1,10 @@
 """`formation codegen DESIGN --out DIR`: generate, build and describe the C controller step.
 
-Exit codes: 0 success, 2 bad input (design
-file, output directory, compiler), one line on stderr and no traceback (docs/cli.md).
+The design is budgeted first (toolkit.codegen.budget: the graph, the C and the compiler's
+memory); DIR is locked, copied into a staging directory beside it, updated there (an unchanged
+key reuses the files) and swapped into place only if something changed (toolkit.io), so an
+interrupted or failed run leaves DIR as it was.  Exit codes: 0 success, 2 bad input (design
+file, output directory, compiler, budget), one line on stderr and no traceback (docs/cli.md).
 """
 
 from __future__ import annotations
@@ -12,10 +15,11 @@ import click
 
 from ..codegen.builder import build, find_compiler, optimisation_flags
 from ..codegen.functions import FUNCTIONS
-from ..codegen.writer import DEFAULT_OPT, STRICT_FLAGS, generate
+from ..codegen.writer import DEFAULT_OPT, STAMP, STRICT_FLAGS, generate
 from ..control.field import KERNEL_FAMILIES
-from ..exceptions import CodegenError, ToolkitError
-from .common import fail, read_design
+from ..exceptions import CodegenError, OutputError, ToolkitError
+from ..io import output_directory
+from .common import enforce_budget, fail, guarded, max_memory_option, read_design
 
 __all__ = ["codegen"]
 
@@ -53,20 +57,27 @@ def _size(nbytes: int) -> str:
 )
 @click.option("--no-build", is_flag=True, help="Write the sources only; do not compile.")
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
-def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
+@max_memory_option
+@guarded
+def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force, max_memory):
     """Generate C for one controller step of DESIGN into DIR, and build it.
 
     DIR receives controller_step.c/.h (CasADi), a wrapper unit, a Makefile, main.c (benchmark),
     README.md (embedding) and codegen.json (the design's hash).  Unchanged hash: nothing is
     regenerated or rebuilt.
     """
-    design = read_design(design_path)
+    design = read_design(design_path, max_memory)
+    enforce_budget(design, "codegen", design_path, max_memory, build=not no_build)
     try:
         if not no_build:
             find_compiler(cc)
             optimisation_flags(opt)
-        gen = generate(design, Path(out_dir), kernels=kernels, function=function, force=force)
-    except CodegenError as exc:
+        with output_directory(out_dir, key="--out", marker=STAMP, seed=True) as staged:
+            gen = generate(design, staged.path, kernels=kernels, function=function, force=force)
+            res = None if no_build else build(staged.path, cc=cc, opt=opt, force=force)
+            if not gen.regenerated and not (res and res.rebuilt):
+                staged.discard()  # nothing changed: DIR keeps its files (and their times)
+    except (CodegenError, OutputError) as exc:
         fail(str(exc))
     except (ToolkitError, ValueError, ArithmeticError) as exc:  # kernels beyond what the design allows
         fail(f"{design_path}: cannot build the controller: {exc}")
@@ -82,12 +93,8 @@ def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
     click.echo(
         f"work arrays: sz_w = {w['sz_w']} doubles ({8 * w['sz_w'] / 1e3:.0f} kB), sz_iw = {w['sz_iw']}"
     )
-    if no_build:
+    if res is None:
         return
-    try:
-        res = build(out_dir, cc=cc, opt=opt, force=force)
-    except CodegenError as exc:
-        fail(str(exc))
     flags = " ".join((*STRICT_FLAGS, res.opt))
     if res.rebuilt:
         click.echo(
@@ -96,4 +103,4 @@ def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force):
         )
     else:
         click.echo(f"reused the build in {out_dir} ({res.cc} {flags})")
-    click.echo(f"load it back: casadi.external({gen.function!r}, {str(res.library)!r})")
+    click.echo(f"load it back: casadi.external({gen.function!r}, {str(Path(out_dir) / res.library.name)!r})")

@@ -15,7 +15,7 @@ from rich.table import Table
 
 from ..exceptions import ToolkitError
 from ..proof.gains import GainsReport, gains_report
-from .common import fail, jsonable, read_design
+from .common import enforce_budget, fail, guarded, jsonable, max_memory_option, read_design
 
 __all__ = ["gains"]
 
@@ -106,9 +106,12 @@ def _table(r: GainsReport) -> Table:
 @click.command("gains")
 @click.argument("design", type=click.Path(dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (keys: docs/cli.md).")
-def gains(design, as_json):
+@max_memory_option
+@guarded
+def gains(design, as_json, max_memory):
     """Gain conditions, proof constants and region of attraction M1 of DESIGN (Section 5)."""
-    d = read_design(design)
+    d = read_design(design, max_memory)
+    enforce_budget(d, "gains", design, max_memory)
     try:
         report = gains_report(d)
     except ToolkitError as exc:

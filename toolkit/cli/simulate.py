@@ -1,8 +1,11 @@
 """`formation simulate DESIGN --out DIR`: the closed loop of Section 6 (docs/cli.md).
 
-Exit codes: 0 the run completed, 2 bad
-input (design file or option, one line naming it, nothing written), 3 the run diverged (outputs
-written, the summary says so).
+The run is budgeted before anything is allocated (toolkit.sim.budget; the stored frames are
+thinned rather than the run refused where that serves), DIR is locked for the whole run and
+written into a staging directory swapped into place at the end (toolkit.io): an interrupted or
+failed run leaves DIR as it was.  Exit codes: 0 the run completed, 2 bad input (design file,
+option, a design over the budget, an unwritable or busy DIR: one line naming it, nothing written),
+3 the run diverged (outputs written, the summary says so), 130/143 interrupted.
 """
 
 from __future__ import annotations
@@ -12,11 +15,12 @@ import sys
 import click
 
 from ..exceptions import ToolkitError
+from ..io import output_directory
 from ..sim.loop import run_scenario
 from ..sim.loop import simulate as run
-from ..sim.options import SimulationOptions, prepare_design
-from ..sim.outputs import write_run
-from .common import fail, read_design
+from ..sim.options import SimulationOptions
+from ..sim.outputs import SUMMARY, write_run_files
+from .common import EXIT_DIVERGED, enforce_budget, fail, guarded, max_memory_option, read_design
 
 __all__ = ["simulate"]
 
@@ -38,32 +42,37 @@ __all__ = ["simulate"]
 @click.option("--no-compare", is_flag=True, help="Skip the companion run with Dh fixed at its initial value.")
 @click.option("--no-figures", is_flag=True, help="Write the data only.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@max_memory_option
+@guarded
 def simulate(design, out_dir, backend, kernels, hold, estimate, no_adapt, dhat, t_end, sample_time,
-             output_interval, divergence_factor, no_compare, no_figures, quiet):
+             output_interval, divergence_factor, no_compare, no_figures, quiet, max_memory):
     """Simulate DESIGN's agent network under the delay-adaptive controller and write the trajectory
     (netCDF), summary.json and the figures of Section 6 into DIR."""
     options = SimulationOptions(
         backend=backend, kernels=kernels, hold=hold, adapt=not no_adapt, dhat=dhat, estimate=estimate,
         t_end=t_end, sample_time=sample_time, output_interval=output_interval, divergence_factor=divergence_factor,
     )
-    d = read_design(design)
+    d = read_design(design, max_memory)
+    budget = enforce_budget(d, "simulate", design, max_memory, options=options, compare=not no_compare,
+                            figures=not no_figures)
+    if budget.adjustments:
+        options = options.replace(**budget.adjustments)
+        for note in budget.notes:
+            click.echo(f"note: {note}", err=True)
     try:
-        prepared = prepare_design(d, options)
+        with output_directory(out_dir, key="--out", marker=SUMMARY) as staged:
+            if quiet:
+                result, companion = run_scenario(d, options, compare=not no_compare)
+            else:
+                n_steps = budget.samples // (1 if no_compare else 2) - 1
+                result, companion = _with_progress(d, options, not no_compare, n_steps)
+            summary = write_run_files(staged.path, result, companion, figures=not no_figures)
     except ToolkitError as exc:
         fail(f"{design}: {exc}")
-    n_steps = max(1, round(prepared.simulation.t_end / prepared.simulation.sample_time))
-    try:
-        if quiet:
-            result, companion = run_scenario(d, options, compare=not no_compare)
-        else:
-            result, companion = _with_progress(d, options, not no_compare, n_steps)
-    except ToolkitError as exc:
-        fail(f"{design}: {exc}")
-    summary = write_run(out_dir, result, companion, figures=not no_figures)
     _report(summary, out_dir)
     if result.diverged:
         click.echo(f"diverged: {result.message}", err=True)
-        sys.exit(3)
+        sys.exit(EXIT_DIVERGED)
 
 
 def _with_progress(d, options, compare: bool, n_steps: int):
