@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import pytest
 import support
 
 from toolkit.model.design import Design
+
+# Hypothesis keeps caches (constants, unicode data) in its storage directory: outside the repository.
+# The fuzz tests keep no example database at all (database=None, tests/test_fuzz.py).
+os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY", os.path.join(tempfile.gettempdir(), "formation-hypothesis"))
 
 
 @pytest.fixture(scope="session")

@@ -69,3 +69,21 @@ def test_cli_json_keys():
         assert set(doc["fields"][f]) >= {"lam_prime", "unstable_modes", "growth_over_delay", "kernel_peak", "feasibility"}
         assert set(doc["fields"][f]["kernel_peak"]) == {"lower", "upper"}
     assert doc["verdict"] == "ill-conditioned" and any("n = 0" in m for m in doc["messages"])
+
+
+def test_growth_beyond_double_precision_is_reported_as_inf(tmp_path):
+    """exp(a D_hi) beyond double precision (the fuzzer found an overflow warning and a NaN in the
+    report at D_hi = 171 on an 11 x 8 grid): the report says inf, the verdict ill-conditioned,
+    exit 0, strict JSON."""
+    from test_simulate import small
+
+    text = small(text=True).replace("upper = 0.4", "upper = 400.0")
+    path = tmp_path / "far.toml"
+    path.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "toolkit.cli", "check", str(path), "--json"],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    a = doc["fields"]["u"]["growth_rate"]
+    assert a * 400.0 > np.log(np.finfo(float).max) and doc["fields"]["u"]["feasibility"] == "inf"
+    assert doc["verdict"] == "ill-conditioned"

@@ -228,7 +228,7 @@ def _linear_terms(b1, b2, e, k1, z, inp):
     )
 
 
-@pytest.mark.parametrize("rho", [0.05, 0.3, 0.9])
+@pytest.mark.parametrize("rho", [0.05, 0.3, 0.9, 1e-6])
 def test_chain_terms_equal_the_formulas(rho):
     inp = _inputs(rho=rho)
     cs = ConditionSet(SIGMA_PAPER, inp.d_lo, inp.d_hi)
@@ -276,8 +276,9 @@ def test_corrected_mu1_makes_dot_v1_nonpositive(v1_frac, v2_frac, dt_frac, rho):
     assert _dot_v_rhs(V2, Dt, g, inp) <= 1e-12 * g.kappa1 * V2
 
 
-def test_deltas_vanish_at_their_own_term():
-    inp = _inputs()
+@pytest.mark.parametrize("rho", [0.05, 1e-6])
+def test_deltas_vanish_at_their_own_term(rho):
+    inp = _inputs(rho=rho)
     cs = ConditionSet(SIGMA_PAPER, inp.d_lo, inp.d_hi)
     b1, b2 = 0.3 * cs.b1_bound(), 0.3 * float(cs.b2_bound(np.array(0.3 * cs.b1_bound())))
     e = best_eps1(cs, inp, b1, b2)
@@ -286,6 +287,19 @@ def test_deltas_vanish_at_their_own_term():
     for k, t in enumerate(g.mu1_terms, 1):
         assert abs(deltas_at(cs, inp, b1, b2, e, t)[pairing[k]]) < 1e-9
     assert min(g.deltas) > -1e-12 and abs(g.deltas[pairing[g.active_term]]) < 1e-9
+
+
+def test_a_tiny_rho_stays_in_logarithms():
+    """rho = 1e-300 (valid: 0 < rho < 1): rho^2 underflows, the chain's logarithms must not (the
+    fuzzer found ValueError: math domain error from log(8 rho^2 alpha2))."""
+    inp = _inputs(rho=1e-300)
+    cs = ConditionSet(SIGMA_PAPER, inp.d_lo, inp.d_hi)
+    b1 = 0.4 * cs.b1_bound()
+    b2 = 0.6 * float(cs.b2_bound(np.array(b1)))
+    e = best_eps1(cs, inp, b1, b2)
+    g = gain_constants(cs, inp, b1, b2, e)
+    assert g.valid and all(math.isfinite(v) for v in (g.log10_mu1, g.log10_c_up, g.log10_M1, g.log10_eps1))
+    assert all(math.isfinite(d) for d in deltas_at(cs, inp, b1, b2, e, g.mu1))
 
 
 @settings(max_examples=40, deadline=None)

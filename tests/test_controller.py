@@ -434,3 +434,28 @@ def test_fixed_and_recomputed_law_differ_by_rounding_only(kernels):
                 phi = (res[re] + 1j * res[im]).ravel()[: law.Nm]
                 err = np.abs(phi.astype(np.clongdouble) - exact)
                 assert np.all(err <= 200 * eps * scale), (which, name, float(np.max(err / scale)))
+
+
+def test_a_very_stable_field_whose_ring_gains_flush_to_zero():
+    """u.lam = -229: exp(D_lo sigma_l s) is below the tolerance past s = 0 for every sine mode, so
+    the ring gains G1w flush to structural zeros, a constant MX (the fuzzer found the step failing
+    to build: reductions.support cast it with DM()).  The law still builds, h(1) = 0 on
+    consistent data, and at the formation with no actuator history the command is zero."""
+    from test_simulate import small
+
+    from toolkit.control.law import gains
+
+    d = small(lam=-229)
+    ctrl = Controller(d, "network")
+    law = ctrl.laws["u"]
+    g1w = gains(law, kernel_arrays(law, d.delay.lower), d.delay.lower)["G1w"]
+    assert g1w.re.is_constant() and not np.any(np.asarray(ca.evalf(g1w.re)))
+    pos, vt = _consistent_data(ctrl, "u")
+    out = ctrl.evaluate_field("u", pos, vt, d.delay.true)
+    assert np.max(np.abs(out.h[-1])) <= 1e-10 * np.max(np.abs(out.h))
+    step = ctrl.function("step")
+    N, K = d.grid.N, ctrl.K
+    fu, fz = ctrl.laws["u"].formation, ctrl.laws["z"].formation
+    res = step(fu.real, fu.imag, fz.real, *[np.zeros((K, N))] * 4, np.full(2, d.delay.true), d.simulation.sample_time)
+    assert all(np.all(np.isfinite(np.asarray(r))) for r in res)
+    assert np.max(np.abs(np.asarray(res[0]))) <= 1e-12 and np.max(np.abs(np.asarray(res[2]))) <= 1e-12

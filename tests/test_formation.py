@@ -12,6 +12,7 @@ from toolkit.model.design import FieldParams, GridSpec
 from toolkit.model.formation import continuum_mode, formation_pair, network_formation
 from toolkit.model.loader import load_design
 from toolkit.model.network import Chain
+from toolkit.numerics.entire import sin_ratio
 
 
 def _params(lam, beta, f, g):
@@ -86,3 +87,23 @@ def test_continuum_network_difference_is_second_order():
         diffs.append(fp.max_difference)
     rates = np.log2(np.array(diffs[:-1]) / np.array(diffs[1:]))
     assert np.all(rates > 1.9) and np.all(rates < 2.1), rates
+
+
+@pytest.mark.parametrize("x", [30.0, -5.0, 4.0 + 3.0j, -200.0, 0.3])
+def test_sin_ratio_against_the_direct_quotient(x):
+    """Where sin(w) is representable, the bounded form equals sin(w a)/sin(w) computed directly."""
+    a = np.linspace(0, 1, 11)
+    w = np.sqrt(complex(x))
+    direct = np.sin(w * a) / np.sin(w)
+    np.testing.assert_allclose(sin_ratio(x, a), direct, rtol=1e-12, atol=1e-14)
+
+
+def test_very_negative_lam_prime_is_finite_and_decays_like_its_asymptote():
+    """lam' - n^2 = -5e6: cosh and sinh overflow (the fuzzer found it at -5e5), their ratio
+    sinh(w a)/sinh(w) = e^{-w (1 - a)} (1 - e^{-2 w a}) / (1 - e^{-2 w}) does not."""
+    p = _params(-5e6, 0.0, {0: 1.0}, {0: 2.0})
+    s = np.linspace(0, 1, 21)
+    v = continuum_mode(p, 0, s)
+    k = np.sqrt(5e6)
+    expected = np.exp(-k * s) + 2.0 * np.exp(-k * (1 - s))  # both end layers, exact to e^{-2k}
+    np.testing.assert_allclose(v, expected, rtol=1e-12, atol=1e-300)

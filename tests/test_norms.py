@@ -201,3 +201,11 @@ def test_bad_input():
         kernel_components(10.0, 0.0)
     with pytest.raises(NormError, match="conditions.L1"):
         proof_constants(variant("paper", conditions={"L1": 0.5}))
+
+
+def test_a_huge_delay_bound_underflows_to_a_bound_not_an_error():
+    """At Dh = 1e6 every term of the Young integrand underflows (the fuzzer found log(0)); the
+    norm is then bounded by 1e-300, and the norms still decrease with Dh for a stable c."""
+    far, near = kernel_components(5.0, 1e6), kernel_components(5.0, 10.0)
+    for key in ("l1_p", "l1_p_dhat", "l1_q"):
+        assert math.isfinite(far[key]) and far[key] <= near[key]

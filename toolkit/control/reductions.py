@@ -32,7 +32,9 @@ def bilinear(op, a: Cx, b: Cx) -> Cx:
 
 def support(w: Cx) -> tuple[int, int]:
     """[r0, r1): the rows between the first and the last nonzero gain (the loops skip the rest)."""
-    parts = [np.asarray(ca.DM(p)).ravel() for p in (w.re, w.im) if p is not None]
+    # a constant MX (gains flushed to structural zeros: a very stable field) is evaluated, not cast
+    value = lambda p: ca.evalf(p) if isinstance(p, ca.MX) else ca.DM(p)
+    parts = [np.asarray(value(p)).ravel() for p in (w.re, w.im) if p is not None]
     rows = np.flatnonzero(np.any(np.vstack(parts) != 0, axis=0)) if parts else np.array([], dtype=int)
     return (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 1)
 

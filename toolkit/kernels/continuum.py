@@ -33,6 +33,7 @@ from functools import cached_property
 import numpy as np
 import scipy.special as sp
 
+from ..exceptions import KernelError
 from ..numerics.entire import i1_over_w, j1_over_w, sin_w_over_w
 from .base import KernelSeries, SeriesKernels
 
@@ -49,13 +50,18 @@ def _sine_coefficient(c: complex, i, sign: float) -> np.ndarray:
     i = np.asarray(i)
     w = i.astype(float) * np.pi
     x = w * w - sign * c
-    direct = -sign * w * sin_w_over_w(x)
-    root = np.sqrt(x + 0j)
-    big = np.abs(x) > 4.0 * abs(c) + 1.0
-    delta = sign * c / (w + np.where(big, root, 1.0))
-    parity = np.where(i % 2 == 0, 1.0, -1.0)
-    stable = sign * w * parity * np.sin(delta) / np.where(big, root, 1.0)
-    return np.where(big, stable, direct)
+    with np.errstate(over="ignore", invalid="ignore"):
+        direct = -sign * w * sin_w_over_w(x)
+        root = np.sqrt(x + 0j)
+        big = np.abs(x) > 4.0 * abs(c) + 1.0
+        delta = sign * c / (w + np.where(big, root, 1.0))
+        parity = np.where(i % 2 == 0, 1.0, -1.0)
+        stable = sign * w * parity * np.sin(delta) / np.where(big, root, 1.0)
+        out = np.where(big, stable, direct)
+    if not np.all(np.isfinite(out)):
+        # sinh(sqrt(|lam'|)) beyond double precision: lam' below about -5e5 or above 5e5
+        raise KernelError(f"the kernel gains leave double precision for lam' = {c:.6g} (|lam'| must be below about 5e5)")
+    return out
 
 
 def kappa_closed_form(c: complex, i) -> np.ndarray:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..exceptions import DesignError
-from ..numerics.entire import sin_w_over_w
+from ..numerics.entire import log_abs_sin_w_over_w
 from .network import Chain, angular_eigenvalues, angular_modes
 
 __all__ = [
@@ -272,7 +272,13 @@ def _validate_formation(key: str, p: FieldParams, gr: GridSpec) -> None:
         )
     for n in p.modes:
         x = p.lam_prime - n * n
-        if abs(sin_w_over_w(np.array([x]))[0]) < RESONANCE_TOL:
+        if abs(x) * RESONANCE_TOL**2 >= 1.0:  # |sin(w)/w| <= 1/|w| below the tolerance whatever w
+            raise DesignError(
+                f"{key}.lam",
+                f"lam' - n^2 = {x:.6g} for mode n = {n} is too large to tell the formation from a resonant "
+                f"one (|sin(w)/w| <= 1/|w| < {RESONANCE_TOL:g})",
+            )
+        if log_abs_sin_w_over_w(x) < np.log(RESONANCE_TOL):
             raise DesignError(
                 f"{key}.lam",
                 f"resonant formation: sin(sqrt(lam' - n^2)) = 0 for mode n = {n} (lam' = {p.lam_prime}), "

@@ -7,9 +7,12 @@ Per Fourier mode n the continuum steady state solves (SPEC section 2)
 whose solution, with x = lam' - n^2 and v = exp(beta s / 2) ubar_n, is
 
     v(s) = f_n cos(w s) + (exp(beta/2) g_n - f_n cos w) sin(w s) / sin(w),   w = sqrt(x),
+         = f_n R(1 - s) + exp(beta/2) g_n R(s),   R(a) = sin(w a) / sin(w),
 
-written with the entire functions cos(w s) and s sin(w s)/(w s) so that no square-root
-branch is chosen.  The agent network's own steady state (the exact solution of the
+evaluated as ubar_n = f_n e^{-beta s/2} R(1-s) + g_n e^{beta (1-s)/2} R(s), each term by
+toolkit.numerics.entire.sin_ratio: branch-free, and without the overflow of cos w and sin w
+once lam' - n^2 < -5e5 (the exponents are summed before they are taken).  A formation that does leave double
+precision is reported (NumericalOverflow), not passed on.  The agent network's own steady state (the exact solution of the
 central-difference network, equ-disu, with leaders on rings 0 and M-1) is a tridiagonal
 solve per angular mode.  Both are offered; `FormationPair` reports their difference.
 """
@@ -20,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..numerics.entire import cos_w, sin_w_over_w
+from ..exceptions import NumericalOverflow
+from ..numerics.entire import sin_ratio
 from .design import FieldParams, GridSpec
 from .network import Chain, angular_eigenvalues, angular_modes, s_grid, theta_grid
 
@@ -32,10 +36,11 @@ def continuum_mode(params: FieldParams, n: int, s) -> np.ndarray:
     s = np.asarray(s, dtype=float)
     x = params.lam_prime - n * n
     f, g, beta = params.f_coeff(n), params.g_coeff(n), params.beta
-    cos_ws = cos_w(x * s**2)
-    sin_ws = s * sin_w_over_w(x * s**2)
-    v = f * cos_ws + (np.exp(beta / 2) * g - f * cos_w(np.array([x]))[0]) * sin_ws / sin_w_over_w(np.array([x]))[0]
-    return np.exp(-beta * s / 2) * v
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = f * sin_ratio(x, 1.0 - s, -beta * s / 2) + g * sin_ratio(x, s, beta * (1.0 - s) / 2)
+    if not np.all(np.isfinite(out)):
+        raise NumericalOverflow(f"the continuum formation of mode n = {n} leaves double precision (lam' = {x + n * n})")
+    return out
 
 
 def continuum_formation(params: FieldParams, s, theta) -> np.ndarray:

@@ -23,6 +23,8 @@ __all__ = [
     "cos_w",
     "i1_over_w",
     "j1_over_w",
+    "log_abs_sin_w_over_w",
+    "sin_ratio",
     "sin_w_over_w",
 ]
 
@@ -100,3 +102,35 @@ def sin_w_over_w(x):
     xs = x[small]
     out[small] = 1.0 - xs / 6.0 + xs**2 / 120.0 - xs**3 / 5040.0
     return out
+
+
+def _upper_root(x: complex) -> complex:
+    """The square root w of x with Im w >= 0: e^{i w a} is bounded for a >= 0."""
+    w = np.sqrt(complex(x))
+    return -w if w.imag < 0 else w
+
+
+def sin_ratio(x: complex, a, log_scale=0.0) -> np.ndarray:
+    """exp(log_scale) sin(w a) / sin(w) for x = w**2 and a in [0, 1], without overflow for any x.
+
+    For |x| <= 1 the entire-function form a sin_w_over_w(a^2 x) / sin_w_over_w(x); beyond, with
+    Im w >= 0, exp(log_scale + i w (1 - a)) (e^{2 i w a} - 1) / (e^{2 i w} - 1), whose factors are
+    bounded (sin(w) alone overflows once |Im w| > 710, i.e. x < -5e5) and whose exponent sums
+    log_scale with the ratio's own decay (so e^{beta (1-s)/2} sinh(w s)/sinh(w) stays finite when
+    it is).  Even in w: branch-free.
+    """
+    a = np.asarray(a, dtype=float)
+    if abs(x) <= 1.0:
+        return np.exp(log_scale) * a * sin_w_over_w(x * a**2) / sin_w_over_w(np.array([x]))[0]
+    w = _upper_root(x)
+    return np.exp(log_scale + 1j * w * (1.0 - a)) * (np.exp(2j * w * a) - 1.0) / (np.exp(2j * w) - 1.0)
+
+
+def log_abs_sin_w_over_w(x: complex) -> float:
+    """ln |sin(w)/w| for x = w**2, finite for every finite x (|sin w| = e^{Im w} |e^{2iw} - 1| / 2
+    with Im w >= 0); -inf exactly at the zeros w = k pi, k != 0."""
+    if abs(x) <= 1.0:
+        return float(np.log(abs(sin_w_over_w(np.array([x]))[0])))
+    w = _upper_root(x)
+    d = abs(np.exp(2j * w) - 1.0)
+    return float(w.imag + (np.log(d) if d > 0 else -np.inf) - np.log(2.0 * abs(w)))

@@ -14,6 +14,7 @@ the difference between the continuum and the network-exact formation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -22,12 +23,12 @@ from ..kernels.continuum import Kernels
 from ..kernels.network_exact import NetworkKernels
 from ..model.design import Design, FieldSpec
 from ..model.formation import formation_pair
-from ..model.network import angular_modes
 
 __all__ = ["FEASIBILITY_LIMIT", "CheckReport", "FieldReport", "ModeReport", "check_design"]
 
 FEASIBILITY_LIMIT = 1e-5
 _EPS = float(np.finfo(float).eps)
+_LOG_MAX = math.log(float(np.finfo(float).max))
 
 
 @dataclass(frozen=True)
@@ -111,28 +112,36 @@ class CheckReport:
         }
 
 
+def _exp(x: float) -> float:
+    """e^x, or inf once it leaves double precision (the report says "inf", never NaN)."""
+    return math.exp(x) if x < _LOG_MAX else math.inf
+
+
 def _kernel_peak(kern, n: int, dhat: float) -> float:
+    """max |gamma_n(1, tau, Dh)| on 401 points; inf when the series' terms overflow (their sum is
+    then inf - inf, NaN, in double precision)."""
     tau = np.linspace(0.0, 1.0, 401)
-    with np.errstate(over="ignore"):
-        return float(np.max(np.abs(kern.gamma(1.0, tau, n, dhat))))
+    with np.errstate(over="ignore", invalid="ignore"):
+        peak = float(np.max(np.abs(kern.gamma(1.0, tau, n, dhat))))
+    return peak if math.isfinite(peak) else math.inf
 
 
 def _field_report(design: Design, fs: FieldSpec, kern, family: str) -> FieldReport:
     dl = design.delay
-    modes_considered = sorted({int(abs(n)) for n in angular_modes(design.grid.N)})
+    modes_considered = np.arange(design.grid.N // 2 + 1)  # the |n| of angular_modes(N)
+    rates = np.asarray(kern.growth_rate(modes_considered), dtype=float)  # one array: N may be large
     reports = []
-    for n in modes_considered:
-        a = float(kern.growth_rate(n))
+    for n, a in zip(modes_considered.tolist(), rates.tolist()):
         if a <= 0 and n > 0:
             continue
         reports.append(
             ModeReport(
                 n=n,
                 growth_rate=a,
-                growth_over_delay=float(np.exp(a * dl.true)),
+                growth_over_delay=_exp(a * dl.true),
                 kernel_peak_lower=_kernel_peak(kern, n, dl.lower),
                 kernel_peak_upper=_kernel_peak(kern, n, dl.upper),
-                feasibility=_EPS * float(np.exp(a * dl.upper)),
+                feasibility=_EPS * _exp(a * dl.upper),
             )
         )
     pair = formation_pair(fs.name, fs.target, design.grid)
@@ -173,7 +182,7 @@ def check_design(design: Design) -> CheckReport:
             if m.feasibility > FEASIBILITY_LIMIT:
                 messages.append(
                     f"{fs.name}: mode n = {m.n} grows like exp({m.growth_rate:.3g} t); at D_hi = {design.delay.upper:g} "
-                    f"the predictor cancels exp({m.growth_rate * design.delay.upper:.3g}) = {np.exp(m.growth_rate * design.delay.upper):.3g}, "
+                    f"the predictor cancels exp({m.growth_rate * design.delay.upper:.3g}) = {_exp(m.growth_rate * design.delay.upper):.3g}, "
                     f"so eps * exp(a D_hi) = {m.feasibility:.3g} > {FEASIBILITY_LIMIT:g}: beyond double precision"
                 )
     return CheckReport(design=design.name, fields=fields, network=network, messages=tuple(messages))

@@ -159,7 +159,7 @@ def log_terms(lb1, lb2, le1, lk, lz, inp: ChainInputs, variant: str = "corrected
         + math.log(A)
         + ops.log1m(lr5)
         - le1
-        - ops.logaddexp(math.log(w5 * rho**2) + ops.log(a2) + 2 * lz, ops.log(c3) + 2 * lL),
+        - ops.logaddexp(math.log(w5) + 2 * math.log(rho) + ops.log(a2) + 2 * lz, ops.log(c3) + 2 * lL),
         "alpha": (a1, a2, a3, a4),
         "c3": c3,
         "c5": c5,
@@ -184,20 +184,20 @@ def _deltas(lmu, lb1, lb2, le1, lk, lz, inp: ChainInputs, terms: dict) -> tuple[
         (  # delta1 = kappa1/2 - (A/rho) L1 (eps1/2 + rho V1/eps1) - 2 rho alpha1 L1 V1
             _log_sub(
                 math.log(A / rho) + lL + _log_sub(le1 - math.log(2), math.log(rho) + lmu - le1),
-                math.log(2 * rho * a1) + lL + lmu,
+                math.log(2 * a1) + math.log(rho) + lL + lmu,
             ),
             lk - math.log(2),
         ),
-        (math.log(8 * rho**2 * a2) + lL + 2 * lmu, lk - math.log(2)),  # delta2
+        (math.log(8 * a2) + 2 * math.log(rho) + lL + 2 * lmu, lk - math.log(2)),  # delta2
         (  # delta3 / L1 = A zeta1/eps1 - B Dbar L1 - (c3 L1^2/zeta1 + 8 rho^2 alpha2 zeta1) V1
             _log_sub(
                 math.log(B * inp.d_hi) + lL,
-                _log_sub(math.log(c3) + 2 * lL - lz, math.log(8 * rho**2 * a2) + lz) + lmu,
+                _log_sub(math.log(c3) + 2 * lL - lz, math.log(8 * a2) + 2 * math.log(rho) + lz) + lmu,
             ),
             math.log(A) + lz - le1,
         ),
         (math.log(c5) + 2 * lL + 2 * lmu - lz, math.log(a1) + lz),  # delta4 / (2 rho L1)
-        (math.log(28 * a4) + 2 * lL + lmu - lz, math.log(2 * rho * c5) + lz),  # delta5 / L1^3
+        (math.log(28 * a4) + 2 * lL + lmu - lz, math.log(2 * c5) + math.log(rho) + lz),  # delta5 / L1^3
     )
     return tuple(float(-math.expm1(s - p)) for s, p in pairs)
 
@@ -278,9 +278,9 @@ def eps1_bounds(b1: float, b2: float, cs: ConditionSet, inp: ChainInputs) -> dic
     kappa1, zeta1 = _bounds(b1, b2, cs, inp)
     A, B = inp.corrections("corrected")
     lL = inp.log_L1
-    lc = min(math.log(kappa1 * inp.rho / A) - lL, math.log(A * zeta1 / (B * inp.d_hi)) - lL)
+    lc = min(math.log(kappa1 / A) + math.log(inp.rho) - lL, math.log(A * zeta1 / (B * inp.d_hi)) - lL)
     Ap = 8 * inp.rho + 1
-    lp = min(math.log(kappa1 * inp.rho / Ap) - lL, math.log(Ap * zeta1 / (8 * inp.rho * inp.d_hi)) - lL)
+    lp = min(math.log(kappa1 / Ap) + math.log(inp.rho) - lL, math.log(Ap * zeta1 / (8 * inp.d_hi)) - math.log(inp.rho) - lL)
     return {"corrected": lc, "printed": lp}
 
 

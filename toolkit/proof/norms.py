@@ -118,7 +118,8 @@ def _log_l1_flux(coef, rate, dhat: float, with_dhat: bool) -> float:
         e = np.exp(np.outer(x, r) - M)
         k = e @ c if not with_dhat else (e * (1 + np.outer(x, r))) @ c
         total += float(np.sum(((b - a) / 2 * _GL_W).ravel() * np.abs(k)))
-    return M + math.log(total + near)
+    # every term below the smallest double (a large dhat): the integral is below 1e-300 (an upper bound)
+    return M + math.log(max(total + near, 1e-300))
 
 
 def _log_hs_triangle(f) -> float:
@@ -127,7 +128,8 @@ def _log_hs_triangle(f) -> float:
     x, w = (x + 1) / 2, w / 2
     s, v = np.meshgrid(x, x, indexing="ij")
     vals = np.abs(f(s, s * v)) ** 2 * s
-    return 0.5 * math.log(float(w @ vals @ w))
+    total = float(w @ vals @ w)
+    return 0.5 * math.log(total) if 0 < total < math.inf else math.inf
 
 
 @lru_cache(maxsize=64)
@@ -135,8 +137,13 @@ def _kernels(c: complex, tolerance: float) -> tuple[Kernels, float, float, float
     ker = Kernels(c, tolerance=tolerance)
     x, w = np.polynomial.legendre.leggauss(64)
     x, w = (x + 1) / 2, w / 2
-    row_l = 0.5 * math.log(float(w @ np.abs(ker.l(np.ones_like(x), x)) ** 2))
-    return ker, _log_hs_triangle(ker.k), _log_hs_triangle(ker.l), row_l
+    with np.errstate(over="ignore", invalid="ignore"):  # |lam'| so large that k, l overflow: said below
+        sq = float(w @ np.abs(ker.l(np.ones_like(x), x)) ** 2)
+        out = (0.5 * math.log(sq) if 0 < sq < math.inf else math.inf, _log_hs_triangle(ker.k), _log_hs_triangle(ker.l))
+    if not all(math.isfinite(v) for v in out):
+        raise NormError(f"the kernels k, l leave double precision for lam' = {complex(c):.6g}: no norm to compute")
+    row_l, hs_k, hs_l = out
+    return ker, hs_k, hs_l, row_l
 
 
 @lru_cache(maxsize=4096)

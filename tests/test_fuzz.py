@@ -1,0 +1,129 @@
+"""Hostile input: random design files (tests/fuzzing.py) against the loader and every command.
+
+The loader either returns a Design or raises DesignError naming a key, on one line; nothing else
+escapes it.  Every command answers such a file with exit 0 or 2 (3 for a diverged simulation),
+never a traceback and never exit 70 (an internal error).  The examples are derandomised and no
+example database is kept (the profile below); FORMATION_FUZZ_SCALE multiplies their numbers
+(docs/reliability.md lists the counts CI runs), FORMATION_FUZZ_RANDOM=1 draws new ones."""
+
+from __future__ import annotations
+
+import os
+import warnings
+import zlib
+
+import pytest
+from click.testing import CliRunner
+from fuzzing import cheap, command_documents, texts, toml_text
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from toolkit.cli import main
+from toolkit.exceptions import CompilerWarning, DesignError
+from toolkit.model.design import Design
+from toolkit.model.loader import load_design
+
+SCALE = float(os.environ.get("FORMATION_FUZZ_SCALE", "1"))
+#: FORMATION_FUZZ_RANDOM=1: new examples each run (with pytest --hypothesis-seed=N to repeat one)
+RANDOM = os.environ.get("FORMATION_FUZZ_RANDOM", "") == "1"
+settings.register_profile(
+    "fuzz", database=None, derandomize=not RANDOM, deadline=None, print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function_scoped_fixture],
+)
+
+#: Examples per test in CI (times FORMATION_FUZZ_SCALE).
+EXAMPLES = {"loader": 3000, "check": 150, "gains": 60, "simulate": 30, "codegen": 15}
+
+
+def _examples(name: str) -> int:
+    return max(1, int(EXAMPLES[name] * SCALE))
+
+
+def _fuzz(name: str):
+    return settings(settings.get_profile("fuzz"), max_examples=_examples(name))
+
+
+@_fuzz("loader")
+@given(text=texts)
+def test_loader_returns_a_design_or_names_a_key(tmp_path_factory, text):
+    path = tmp_path_factory.getbasetemp() / "fuzz-loader.toml"
+    path.write_text(text, encoding="utf-8")
+    try:
+        d = load_design(path)
+    except DesignError as exc:
+        assert isinstance(exc.key, str) and exc.key, repr(exc)
+        assert "\n" not in str(exc) and str(exc).startswith(f"{exc.key}: ")
+        return
+    assert isinstance(d, Design)
+    assert len(d.digest()) == 64 and d.to_dict()["grid"]["M"] == d.grid.M
+
+
+def _invoke(args: list[str]):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CompilerWarning)
+        return CliRunner().invoke(main, args)
+
+
+def _assert_clean(res, allowed=(0, 2)):
+    out = res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
+    assert "Traceback" not in out and "internal error" not in out, out
+    # stricter than the command: an overflow the code does not handle itself is a finding to fix
+    assert "numerical failure" not in out and "out of memory" not in out, out
+    assert res.exit_code in allowed, f"exit {res.exit_code}: {out}"
+    if res.exit_code == 2:
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+
+
+def _write(tmp_path_factory, name: str, doc: dict):
+    path = tmp_path_factory.getbasetemp() / f"fuzz-{name}.toml"
+    path.write_text(toml_text(doc), encoding="utf-8")
+    return path
+
+
+@_fuzz("check")
+@given(doc=command_documents, as_json=st.booleans())
+def test_check_exits_0_or_2(tmp_path_factory, doc, as_json):
+    path = _write(tmp_path_factory, "check", doc)
+    _assert_clean(_invoke(["check", str(path), *(["--json"] if as_json else [])]))
+
+
+@_fuzz("gains")
+@given(doc=command_documents)
+def test_gains_exits_0_or_2(tmp_path_factory, doc):
+    """gains costs seconds for every valid design whatever its size: most examples run it against
+    a memory limit below the interpreter's own (refused after loading and budgeting)."""
+    path = _write(tmp_path_factory, "gains", doc)
+    full = zlib.crc32(toml_text(doc).encode()) % 4 == 0
+    _assert_clean(_invoke(["gains", str(path), *([] if full else ["--max-memory", "1M"])]))
+
+
+@pytest.fixture
+def no_compiler(monkeypatch):
+    """The uncompiled controller: no C is compiled for the fuzzed designs."""
+    monkeypatch.setenv("CC", "no-such-compiler-for-the-fuzzer")
+
+
+@_fuzz("simulate")
+@given(doc=command_documents)
+def test_simulate_exits_0_2_or_3(tmp_path_factory, no_compiler, doc):
+    path = _write(tmp_path_factory, "simulate", doc)
+    out = tmp_path_factory.mktemp("run")
+    limit = [] if cheap(doc) else ["--max-memory", "1M"]
+    res = _invoke(["simulate", str(path), "--out", str(out / "o"), "--quiet", "--no-compare", "--no-figures", *limit])
+    _assert_clean(res, (0, 2, 3))
+    assert (out / "o" / "summary.json").exists() == (res.exit_code != 2)
+    assert [p.name for p in out.iterdir()] in ([], ["o"])  # no staging or lock left beside it
+
+
+@_fuzz("codegen")
+@given(doc=command_documents)
+def test_codegen_exits_0_or_2(tmp_path_factory, no_compiler, doc):
+    path = _write(tmp_path_factory, "codegen", doc)
+    out = tmp_path_factory.mktemp("gen")
+    limit = [] if cheap(doc) else ["--max-memory", "1M"]
+    res = _invoke(["codegen", str(path), "--out", str(out / "o"), "--no-build", *limit])
+    _assert_clean(res)
+    assert (out / "o" / "codegen.json").exists() == (res.exit_code == 0)
+    assert [p.name for p in out.iterdir()] in ([], ["o"])
