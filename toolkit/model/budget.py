@@ -27,7 +27,7 @@ import re
 from dataclasses import asdict, dataclass, field
 
 from ..exceptions import BudgetError
-from .machine import machine_memory, machine_rates
+from .machine import machine_memory
 
 __all__ = [
     "BASELINE",
@@ -40,8 +40,6 @@ __all__ = [
     "format_bytes",
     "formation_bytes",
     "kernel_matrix_bytes",
-    "machine_memory",
-    "machine_rates",
     "memory_limit",
     "parse_size",
 ]

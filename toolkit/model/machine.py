@@ -15,7 +15,12 @@ import numpy as np
 
 from ..io import default_cache_dir, write_atomic
 
-__all__ = ["machine_memory", "machine_rates"]
+__all__ = ["REFERENCE_MATMUL", "machine_memory", "machine_rates", "slowdown"]
+
+#: The dense-matmul rate (flop/s, `machine_rates`) of the reference machine, on which the budgets'
+#: fixed costs (seconds of gains, of the compiler, of the simulator's Python per sample) were
+#: measured; on another machine they scale by `slowdown()`.
+REFERENCE_MATMUL = 5.5e10
 
 
 def machine_memory() -> float:
@@ -101,3 +106,14 @@ def machine_rates() -> dict:
     except OSError:
         pass  # an unwritable cache: measured again by the next process
     return rates
+
+
+def slowdown() -> float:
+    """How much slower than the reference machine this one is, for the fixed costs.
+
+    Returns
+    -------
+    float
+        REFERENCE_MATMUL / this machine's matmul rate.
+    """
+    return REFERENCE_MATMUL / machine_rates()["matmul_flops"]

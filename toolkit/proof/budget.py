@@ -8,7 +8,7 @@ chain (8 m^3 flops) and an LU inverse; then the kernel peaks of every unstable a
 
 gains: the kernel norms (continuum kernels only: the grid does not enter), the paper's bounds on a
 dense grid and the M1 optimiser; its cost does not depend on the design's sizes (measured 28 MB
-and 10-20 s on the reference machine), so it is a constant scaled by the measured rate.
+and 4-7 s on the reference machine), so it is a constant scaled by the measured rate.
 """
 
 from __future__ import annotations
@@ -21,18 +21,15 @@ from ..model.budget import (
     dominant_grid_key,
     formation_bytes,
     kernel_matrix_bytes,
-    machine_rates,
     memory_limit,
 )
+from ..model.machine import machine_rates, slowdown
 
-__all__ = ["REFERENCE_MATMUL", "check_budget_of", "gains_budget_of", "unstable_mode_bound"]
+__all__ = ["check_budget_of", "gains_budget_of", "unstable_mode_bound"]
 
-#: The dense-matmul rate of the reference machine (flop/s, `machine_rates`) on which the fixed
-#: costs below were measured; another machine's costs scale by REFERENCE_MATMUL / its rate.
-REFERENCE_MATMUL = 5.5e10
-_GAINS_SECONDS = 15.0  # formation gains on the reference machine (3 designs: 10-20 s)
+_GAINS_SECONDS = 7.0  # formation gains on the reference machine (4.3 s lam10-delay2, 7.1 s paper)
 _GAINS_BYTES = 60e6  # measured 28 MB above the baseline; ipopt's work arrays vary with the start
-_CHECK_SECONDS = 0.2  # the continuum kernels, the report, the formations at M = 51
+_CHECK_SECONDS = 0.06  # the continuum kernels, the report, the formations at M = 51 (measured 0.057 s)
 _RECURSION_EFFICIENCY = 0.125  # the recursion's vector-matrix products run at 1/8 of the batched rate
 
 
@@ -73,7 +70,7 @@ def check_budget_of(design, max_memory=None) -> Budget:
     inverse = 2 * 10.0 * m**3
     peaks = 2 * 2 * 4 * unstable_mode_bound(design) * 401 * m * 40.0
     seconds = (
-        _CHECK_SECONDS * REFERENCE_MATMUL / rates["matmul_flops"]
+        _CHECK_SECONDS * slowdown()
         + recursion / (_RECURSION_EFFICIENCY * rates["matvec_flops"])
         + inverse / rates["matmul_flops"]
         + peaks / rates["matvec_flops"]
@@ -96,5 +93,5 @@ def gains_budget_of(design, max_memory=None) -> Budget:
     Budget
     """
     items = (MemoryItem("the kernel norms and the M1 optimiser", "conditions", "the proof's constants", _GAINS_BYTES),)
-    seconds = _GAINS_SECONDS * REFERENCE_MATMUL / machine_rates()["matmul_flops"]
+    seconds = _GAINS_SECONDS * slowdown()
     return Budget("gains", items, memory_limit(max_memory), seconds=seconds)

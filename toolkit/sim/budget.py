@@ -22,7 +22,8 @@ import math
 
 from ..codegen.budget import c_bytes_estimate, codegen_budget_of, compile_items, work_doubles_estimate
 from ..exceptions import ToolkitError
-from ..model.budget import Budget, MemoryItem, chain_bytes, design_budget, machine_rates, memory_limit
+from ..model.budget import Budget, MemoryItem, chain_bytes, design_budget, memory_limit
+from ..model.machine import machine_rates, slowdown
 from ..proof.budget import check_budget_of, gains_budget_of
 from .loop import SNAPSHOT_TIMES
 from .options import SimulationOptions, prepare_design
@@ -33,7 +34,8 @@ __all__ = ["COMMANDS", "check_budget", "command_budget", "command_budgets", "sim
 COMMANDS = ("check", "gains", "simulate", "codegen")
 _LIBRARIES = 80e6  # xarray, netCDF4 and matplotlib, imported to write a run
 _FIGURES = 60e6  # five figures at 150 dpi: canvases and PNG buffers
-_STEP_OVERHEAD = 2.5e-3  # Python work per controller sample and run (delay line, errors, FFTs)
+_STEP_OVERHEAD = 6e-3  # Python work per controller sample and run (delay line, errors, FFTs): 5-11 ms at 51 x 50
+_ELEMENT_PASS = 40e-9  # the numpy passes over the M x N agents per sample (positions, errors, frames)
 _REFERENCE_STEP = 140e-6  # the compiled step at sz_w = 68808 (benchmarks/bench_codegen.py)
 
 
@@ -52,6 +54,7 @@ def _sample_key(d, options: SimulationOptions) -> str:
 
 
 def _needs_compile(d, options: SimulationOptions) -> bool:
+    """Is the controller of d (its own [simulation] table: sim.loop keys the step by it) not built yet?"""
     if not options.compiled:
         return False
     from ..codegen.builder import find_compiler
@@ -100,7 +103,7 @@ def simulation_budget(design, options: SimulationOptions | None = None, compare:
     runs = 2 if compare else 1
     n = n_steps + 1
     samples, key_n = f"{n_steps:.4g} samples", _sample_key(d, options)
-    compile_needed = _needs_compile(d, options)
+    compile_needed = _needs_compile(d.replace(simulation=design.simulation), options)
     gen_items, gen_seconds = compile_items(d.replace(simulation=design.simulation), True) if compile_needed else ((), 0.0)
     c = c_bytes_estimate(d)
     ctrl = (c + 8 * work_doubles_estimate(d)) if options.compiled else (16e6 + 14 * c)
@@ -158,7 +161,9 @@ def simulation_budget(design, options: SimulationOptions | None = None, compare:
     disc = 2 * lengths * N * (30.0 * n_e**3 / rates["matmul_flops"] + 1e-3)
     pieces = 1 if aligned else 2
     plant = pieces * 2 * 8.0 * N * m * m
-    step = _REFERENCE_STEP * work_doubles_estimate(d) / 68808 + _STEP_OVERHEAD + plant / rates["matvec_flops"]
+    scale = slowdown()
+    step = ((_REFERENCE_STEP * work_doubles_estimate(d) / 68808 + _STEP_OVERHEAD + _ELEMENT_PASS * M * N) * scale
+            + plant / rates["matvec_flops"])
     seconds = gen_seconds + runs * (disc + n * step) + (3.0 if figures else 1.0)
     return Budget("simulate", budget.items, limit, flops=runs * n * plant, seconds=seconds,
                   samples=int(min(runs * n, 2**62)), modes=2 * N * m, adjustments=adjustments, notes=notes)
