@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..exceptions import CodegenError, CompilerNotFound
-from ..io import write_atomic
+from ..io import run_group, write_atomic
 from .files import files_intact, read_json, sha
 from .writer import BUILD_OUTPUTS, BUILD_STAMP, DEFAULT_OPT, STAMP, STRICT_FLAGS
 
@@ -64,7 +64,7 @@ def find_compiler(cc: str | None = None) -> list[str]:
 
 def _run(cmd: list[str], cwd: Path, log: list[str]) -> float:
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, check=False, cwd=cwd, capture_output=True, text=True)
+    proc = run_group(cmd, cwd=cwd)  # an interrupted build stops the compiler's passes too
     seconds = time.perf_counter() - t0
     log.append("$ " + " ".join(shlex.quote(c) for c in cmd) + "\n" + proc.stdout + proc.stderr)
     if proc.returncode != 0:

@@ -1,6 +1,7 @@
 """Files the toolkit writes: whole directories swapped into place, a lock per output, signals that
-unwind cleanly (docs/reliability.md).  The bottom layer beside numerics: it imports nothing of the
-toolkit but its errors, so that the simulator, the code generator and the commands share it."""
+unwind cleanly, child processes stopped with their run (docs/reliability.md).  The bottom layer
+beside numerics: it imports nothing of the toolkit but its errors, so that the simulator, the code
+generator and the commands share it."""
 
 from .atomic import (
     OutputDirectory,
@@ -14,6 +15,7 @@ from .atomic import (
     write_atomic,
 )
 from .paths import default_cache_dir
+from .process import run_group
 
 __all__ = [
     "OutputDirectory",
@@ -23,6 +25,7 @@ __all__ = [
     "interruptible",
     "output_directory",
     "replace_directory",
+    "run_group",
     "signals_deferred",
     "umask",
     "write_atomic",
