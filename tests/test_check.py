@@ -87,3 +87,24 @@ def test_growth_beyond_double_precision_is_reported_as_inf(tmp_path):
     a = doc["fields"]["u"]["growth_rate"]
     assert a * 400.0 > np.log(np.finfo(float).max) and doc["fields"]["u"]["feasibility"] == "inf"
     assert doc["verdict"] == "ill-conditioned"
+
+
+@pytest.mark.parametrize("field", ["u", "z"])
+def test_kernels_beyond_double_precision_name_the_field(tmp_path, field):
+    """|lam'| = 6e5: sinh(sqrt(|lam'|)) leaves double precision (the fuzzer found overflow warnings
+    in the continuum kernel gains and the norms); check and gains answer one line naming
+    <field>.lam, exit 2."""
+    from click.testing import CliRunner
+    from test_simulate import small
+
+    from toolkit.cli import main
+
+    text = small(text=True).replace(f"[{field}]\nlam = ", f"[{field}]\nlam = 6e5 # ")
+    path = tmp_path / "stiff.toml"
+    path.write_text(text)
+    for command in ("check", "gains"):
+        res = CliRunner().invoke(main, [command, str(path)])
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.output
+        assert lines[0].startswith(f"error: {path}: {field}.lam: "), lines[0]
+        assert "double precision" in lines[0], lines[0]

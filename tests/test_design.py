@@ -104,6 +104,13 @@ CATALOGUE = [
     ("negative-override", _set("conditions", {"L1": -1.0}), "conditions.L1"),
     ("name-empty", _set("name", ""), "name"),
     ("bool-as-number", _set("delay.true", True), "delay.true"),
+    # found by the fuzzer (tests/test_fuzz.py): keys that are empty or dotted were named as '' or
+    # ambiguously; they are quoted as TOML writes them
+    ("empty-top-key", _set("", 1), '""'),
+    ("dotted-grid-key", lambda doc: doc["grid"].update({"M.N": 3}), 'grid."M.N"'),
+    ("empty-fourier-key", _set("u.f", {"": 1}), 'u.f.""'),
+    # |lam' - n^2| so large that |sin w / w| <= 1/|w| is below the resonance tolerance whatever w
+    ("lam-beyond-resonance-test", _set("u.lam", 1e19), "u.lam"),
 ]
 
 
@@ -115,6 +122,15 @@ def test_catalogue_rejected_with_key(edit, key):
         parse_design(doc)
     assert info.value.key == key, str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_a_very_negative_lam_prime_loads():
+    """lam' - n^2 = -5e6 (a very stable field): the resonance test works in log |sin w / w| (the
+    fuzzer found sin_w_over_w overflowing below -5e5, an overflow warning and NaN)."""
+    doc = copy.deepcopy(PAPER)
+    doc["u"]["lam"] = -5e6
+    d = parse_design(doc)
+    assert d.fields[0].lam_prime.real < -4.9e6
 
 
 def test_catalogue_is_large_enough():

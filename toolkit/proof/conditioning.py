@@ -23,6 +23,7 @@ from ..kernels.continuum import Kernels
 from ..kernels.network_exact import NetworkKernels
 from ..model.design import Design, FieldSpec
 from ..model.formation import formation_pair
+from .norms import field_key_errors
 
 __all__ = ["FEASIBILITY_LIMIT", "CheckReport", "FieldReport", "ModeReport", "check_design"]
 
@@ -174,10 +175,11 @@ def check_design(design: Design) -> CheckReport:
     g = design.grid
     fields, network, messages = {}, {}, []
     for fs in design.fields:
-        cont = Kernels(fs.lam_prime, tolerance=g.tolerance)
-        net = NetworkKernels(fs.lam_prime, g.M, g.N, tolerance=g.tolerance, beta=fs.target.beta)
-        fields[fs.name] = _field_report(design, fs, cont, "continuum")
-        network[fs.name] = _field_report(design, fs, net, "network")
+        with field_key_errors(fs.name):
+            cont = Kernels(fs.lam_prime, tolerance=g.tolerance)
+            net = NetworkKernels(fs.lam_prime, g.M, g.N, tolerance=g.tolerance, beta=fs.target.beta)
+            fields[fs.name] = _field_report(design, fs, cont, "continuum")
+            network[fs.name] = _field_report(design, fs, net, "network")
         for m in fields[fs.name].modes:
             if m.feasibility > FEASIBILITY_LIMIT:
                 messages.append(

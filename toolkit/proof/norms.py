@@ -24,6 +24,7 @@ All in logarithms: the kernels of the paper's design reach exp(80).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import asdict, dataclass
 from functools import lru_cache
@@ -31,10 +32,11 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from ..exceptions import NormError
+from ..exceptions import KernelError, NormError
 from ..kernels.continuum import Kernels
 
 __all__ = [
+    "field_key_errors",
     "kernel_components",
     "constants_at",
     "FieldConstants",
@@ -273,13 +275,33 @@ class ProofConstants:
         return d
 
 
+@contextlib.contextmanager
+def field_key_errors(name: str):
+    """A kernel or a norm of field `name` that cannot be computed (KernelError, NormError: its
+    kernels leave double precision, |lam'| beyond about 5e5) names the key that drives it,
+    ``<name>.lam``, as every bad-input message names its key; the class stays.
+
+    Parameters
+    ----------
+    name : str
+        The field ("u" or "z").
+    """
+    try:
+        yield
+    except (KernelError, NormError) as exc:
+        raise type(exc)(f"{name}.lam: {exc}") from None
+
+
 def proof_constants(design, points: int = 9) -> ProofConstants:
     """L1, R1, R2 of a `Design`: the kernels of both fields, Dh over [D_lo, D_hi]; design overrides win."""
     d = design.delay
-    fields = tuple(
-        field_constants(f.name, f.lam_prime, d.lower, d.upper, design.grid.tolerance, points)
-        for f in design.fields
-    )
+    fields = []
+    for f in design.fields:
+        with field_key_errors(f.name):
+            fields.append(
+                field_constants(f.name, f.lam_prime, d.lower, d.upper, design.grid.tolerance, points)
+            )
+    fields = tuple(fields)
     out, source = {}, {}
     for k in ("L1", "R1", "R2"):
         override = getattr(design.conditions, k)
