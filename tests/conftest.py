@@ -12,7 +12,8 @@ from toolkit.model.design import Design
 
 # Hypothesis keeps caches (constants, unicode data) in its storage directory: outside the repository.
 # The fuzz tests keep no example database at all (database=None, tests/test_fuzz.py).
-os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY", os.path.join(tempfile.gettempdir(), "formation-hypothesis"))
+if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
+    os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = os.path.join(tempfile.gettempdir(), "formation-hypothesis")
 
 
 @pytest.fixture(scope="session")

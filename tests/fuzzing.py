@@ -128,12 +128,14 @@ def _mutated(draw, mutations: int) -> dict:
     return doc
 
 
-#: A design document: BASE with 0-4 changes (about a sixth stay valid), or any table at all.
+#: A design document: BASE with 0-4 changes, or any table at all (339 of the loader test's 3000
+#: texts load: 11 %, a quarter of the texts being arbitrary text).
 documents = st.one_of(
     st.integers(0, 4).flatmap(_mutated), st.integers(0, 4).flatmap(_mutated), st.integers(0, 4).flatmap(_mutated),
     st.dictionaries(keys, anything, max_size=4),
 )
-#: For the commands: BASE with 1 or 2 changes half of the time (about a third stay valid).
+#: For the commands: BASE with 1 or 2 changes half of the time (15-27 % valid: 22 of check's 150,
+#: 7 of simulate's 30 ran).
 command_documents = st.one_of(st.integers(1, 2).flatmap(_mutated), documents)
 
 

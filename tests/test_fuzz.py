@@ -11,12 +11,14 @@ from __future__ import annotations
 import os
 import warnings
 import zlib
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 from fuzzing import cheap, command_documents, texts, toml_text
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis.configuration import storage_directory
 
 from toolkit.cli import main
 from toolkit.exceptions import CompilerWarning, DesignError
@@ -41,6 +43,15 @@ def _examples(name: str) -> int:
 
 def _fuzz(name: str):
     return settings(settings.get_profile("fuzz"), max_examples=_examples(name))
+
+
+def test_hypothesis_keeps_nothing_in_the_repository(root):
+    """No example database for the fuzz tests; Hypothesis' own storage (its caches, the other
+    property tests' databases) outside the repository (tests/conftest.py)."""
+    assert settings.get_profile("fuzz").database is None
+    home = storage_directory()
+    home = Path(getattr(home, "path", home)).resolve()
+    assert not home.is_relative_to(root.resolve()), home
 
 
 @_fuzz("loader")
@@ -105,25 +116,27 @@ def no_compiler(monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-for-the-fuzzer")
 
 
+def _writes_out_whole(tmp_path_factory, command: str, doc: dict, extra: list[str], stamp: str, allowed):
+    """A command that writes --out: a clean answer, its stamp file exactly when it did not refuse
+    (exit 2), and nothing beside --out (no staging, no lock).  Documents too large to run cheaply
+    run against a 1 MB limit (refused after loading and budgeting)."""
+    path = _write(tmp_path_factory, command, doc)
+    out = tmp_path_factory.mktemp(command)
+    limit = [] if cheap(doc) else ["--max-memory", "1M"]
+    res = _invoke([command, str(path), "--out", str(out / "o"), *extra, *limit])
+    _assert_clean(res, allowed)
+    assert (out / "o" / stamp).exists() == (res.exit_code != 2)
+    assert [p.name for p in out.iterdir()] in ([], ["o"])
+
+
 @_fuzz("simulate")
 @given(doc=command_documents)
 def test_simulate_exits_0_2_or_3(tmp_path_factory, no_compiler, doc):
-    path = _write(tmp_path_factory, "simulate", doc)
-    out = tmp_path_factory.mktemp("run")
-    limit = [] if cheap(doc) else ["--max-memory", "1M"]
-    res = _invoke(["simulate", str(path), "--out", str(out / "o"), "--quiet", "--no-compare", "--no-figures", *limit])
-    _assert_clean(res, (0, 2, 3))
-    assert (out / "o" / "summary.json").exists() == (res.exit_code != 2)
-    assert [p.name for p in out.iterdir()] in ([], ["o"])  # no staging or lock left beside it
+    _writes_out_whole(tmp_path_factory, "simulate", doc, ["--quiet", "--no-compare", "--no-figures"], "summary.json",
+                      (0, 2, 3))
 
 
 @_fuzz("codegen")
 @given(doc=command_documents)
 def test_codegen_exits_0_or_2(tmp_path_factory, no_compiler, doc):
-    path = _write(tmp_path_factory, "codegen", doc)
-    out = tmp_path_factory.mktemp("gen")
-    limit = [] if cheap(doc) else ["--max-memory", "1M"]
-    res = _invoke(["codegen", str(path), "--out", str(out / "o"), "--no-build", *limit])
-    _assert_clean(res)
-    assert (out / "o" / "codegen.json").exists() == (res.exit_code == 0)
-    assert [p.name for p in out.iterdir()] in ([], ["o"])
+    _writes_out_whole(tmp_path_factory, "codegen", doc, ["--no-build"], "codegen.json", (0, 2))
