@@ -134,8 +134,8 @@ documents = st.one_of(
     st.integers(0, 4).flatmap(_mutated), st.integers(0, 4).flatmap(_mutated), st.integers(0, 4).flatmap(_mutated),
     st.dictionaries(keys, anything, max_size=4),
 )
-#: For the commands: BASE with 1 or 2 changes half of the time (15-27 % valid: 22 of check's 150,
-#: 7 of simulate's 30 ran).
+#: For the commands: BASE with 1 or 2 changes half of the time (15-40 % valid: 22 of check's 150,
+#: 12 of simulate's 30 ran).
 command_documents = st.one_of(st.integers(1, 2).flatmap(_mutated), documents)
 
 
