@@ -3,14 +3,16 @@
     python benchmarks/bench_budget.py [--quick] [--json out.json]
 
 Every case runs a real `formation` command in a process of its own and measures its peak resident
-memory (ru_maxrss of the process and, for the C compiler, of its children) and its wall time; the
-budget (toolkit.sim.budget.command_budget) is computed beforehand in this process.  It prints, per
+memory (ru_maxrss of the process and, for the C compiler or roa's workers, of its children: the
+largest child, not their sum) and its wall time; the budget (toolkit.budget.command_budget) is
+computed beforehand in this process.  It prints, per
 case, the estimated and measured peak and time and their ratios (estimate / measured: above 1 the
 estimate is conservative; the measured peak is the sum of the process's and the compiler's, which
 do not coincide, so the true ratio is higher).  The cases: the shipped designs at 51 x 50 for
 check, simulate (the full default run with its companion) and codegen, and larger grids
 (101 x 100, 401 x 20, 201 x 50) where the design-dependent arrays dominate the interpreter's
-100 MB.  Run it with an empty $FORMATION_CACHE to measure the compiles a first simulation needs
+130 MB; robustness (the point, a 7 x 7 map with its figures, and a delay line of 500 taps), export
+(51 x 50 and 101 x 50) and roa (13 x 10 on two workers, and lam12-delay05 at 51 x 50).  Run it with an empty $FORMATION_CACHE to measure the compiles a first simulation needs
 (the budget counts them only when the controller is not cached); `--case TEXT` runs the cases
 whose label contains TEXT.  Times are estimated for an unloaded machine; the load average is printed with them.
 """
@@ -83,14 +85,32 @@ def _cases(tmp: Path, quick: bool) -> list[tuple[str, list[str], dict]]:
         cases.append((f"{name} codegen", ["codegen", str(ROOT / "designs" / f"{name}.toml"), "--out",
                                          str(tmp / f"c-{name}"), "--force"], {}))
     if not quick:
-        cases.append(("201x50 codegen", ["codegen", str(_variant("lam10-delay2", {"M": 201}, tmp)), "--out",
+        cases.append(("201x50 codegen", ["codegen", str(_variant("lam10-delay2", {"M": 201, "actuator_nodes": 51}, tmp)), "--out",
                                          str(tmp / "c2"), "--force"], {}))
+    lam12 = str(ROOT / "designs" / "lam12-delay05.toml")
+    cases.append(("lam12-delay05 robustness", ["robustness", lam12, "--json"], {}))
+    cases.append(("lam12-delay05 robustness map 7", ["robustness", lam12, "--map", "--points", "7", "--out",
+                                                     str(tmp / "rob")], {"with_map": True, "points": 7, "figures": True}))
+    fine = str(_variant("lam10-delay2", {"sample_time": 0.004}, tmp))
+    cases.append(("lam10-delay2 robustness L500", ["robustness", fine, "--json"], {}))
+    cases.append(("lam10-delay2 export agents", ["export", str(ROOT / "designs" / "lam10-delay2.toml"), "--out",
+                                                  str(tmp / "exp"), "--coordinates", "agents"], {"coordinates": "agents"}))
+    if not quick:
+        cases.append(("101x50 export modes", ["export", str(_variant("lam10-delay2", {"M": 101, "actuator_nodes": 51}, tmp)),
+                                              "--out", str(tmp / "exp2")], {"coordinates": "modes"}))
+    small = str(_variant("lam12-delay05", {"M": 13, "N": 10, "actuator_nodes": 11, "sample_time": 0.05}, tmp))
+    roa = ("paper", "normalized")
+    cases.append(("13x10 roa (2 workers)", ["roa", small, "--quiet", "--json", "--delays", "1", "--t-end", "6",
+                                             "--workers", "2"], {"laws": roa, "delays": 1, "workers": 2, "t_end": 6.0}))
+    if not quick:
+        cases.append(("lam12-delay05 roa (1 delay)", ["roa", lam12, "--quiet", "--json", "--delays", "1", "--workers",
+                                                       "2"], {"laws": roa, "delays": 1, "workers": 2}))
     return cases
 
 
 def _budget(args: list[str], settings: dict):
+    from toolkit.budget import command_budget
     from toolkit.model.loader import load_design
-    from toolkit.sim.budget import command_budget
 
     d = load_design(args[1])
     return command_budget(d, args[0], **settings)

@@ -65,6 +65,11 @@ _PLAUSIBLE = {
     "delay.initial_estimate": _either(st.floats(0.05, 0.6), st.floats(1e-6, 1e6)),
     "adaptation.rho": _either(st.floats(0.0, 1.0), st.sampled_from([5e-324, 1e-300, 1e-12, 1 - 1e-16])),
     "adaptation.estimate": st.sampled_from(["shared", "separate", "both"]),
+    "adaptation.law": st.sampled_from(["normalized", "paper", "printed", ""]),
+    "adaptation.functional": st.sampled_from(["L2", "H2", "H1"]),
+    "adaptation.scaling": st.sampled_from(["V/Dh", "V", "Dh"]),
+    "control.implementation": st.sampled_from(["safe", "paper", "fast"]),
+    "control.kappa": _either(st.floats(0.05, 2.0), st.floats(1e-300, 1e300) | st.sampled_from([0.0, -1.0, math.inf])),
     "lam": _either(st.floats(-30, 45) | st.sampled_from(["14+1j", "10-2j"]),
                    st.floats(-1e7, 1e7) | st.sampled_from(["14+1e6j", "1e5-3j", "-1e6+1e6j"])),
     "beta": _either(st.floats(-3, 3), st.floats(-1e3, 1e3) | st.sampled_from(["1+1j", "0.5j"])),
@@ -100,7 +105,8 @@ def _paths(node: dict, prefix: str = "") -> list[str]:
 
 
 #: Every key of BASE, tables included, and where the optional ones go.
-PATHS = _paths(BASE) + ["conditions", "conditions.L1", "conditions.R2"]
+PATHS = _paths(BASE) + ["conditions", "conditions.L1", "conditions.R2", "adaptation.law", "adaptation.functional",
+                        "adaptation.scaling", "control", "control.implementation", "control.kappa"]
 
 
 @st.composite

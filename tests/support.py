@@ -6,14 +6,16 @@ tests/conftest.py."""
 from __future__ import annotations
 
 import copy
-import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import tomllib
+from no_skips import in_ci
 
 from toolkit import codegen
+from toolkit.control.command_filter import state_arguments
 from toolkit.exceptions import CompilerNotFound
 from toolkit.model.design import Design
 from toolkit.model.loader import load_design, parse_design
@@ -23,7 +25,7 @@ DESIGN_DIR = ROOT / "designs"
 #: Every shipped design file, sorted by name.
 DESIGNS = sorted(DESIGN_DIR.glob("*.toml"))
 #: CI sets CI=true: then nothing may be skipped for want of a tool.
-IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+IN_CI = in_ci()
 
 try:
     CC = codegen.find_compiler()
@@ -75,9 +77,19 @@ def require_cc():
     return CC
 
 
+def require_tool(name: str) -> str:
+    """The path of a build tool (make, ar, nm), or fail (not skip): .ci/run installs binutils
+    and make with the compiler."""
+    path = shutil.which(name)
+    if path is None:
+        pytest.fail(f"{name} not found: the C tests need it (install binutils / make; .ci/run does)")
+    return path
+
+
 def random_inputs(design, ctrl, rng, spread, log_amp, dfrac, tsfrac, law=False) -> list[np.ndarray]:
     """Valid inputs: positions at the formation plus a perturbation, random actuator histories
-    (conjugate-symmetric modes for the real field z), dhat in [D_lo, D_hi], Ts in (0, D_lo]."""
+    (conjugate-symmetric modes for the real field z), dhat in [D_lo, D_hi], Ts in (0, D_lo], and
+    for a "safe" step random command-filter states."""
     M, N, K = design.grid.M, design.grid.N, ctrl.K
     fu, fz = ctrl.laws["u"].formation, ctrl.laws["z"].formation
     scale = spread * max(1.0, float(np.max(np.abs(fu))), float(np.max(np.abs(fz))))
@@ -94,6 +106,10 @@ def random_inputs(design, ctrl, rng, spread, log_amp, dfrac, tsfrac, law=False) 
     args = [x, y, z, vu.real, vu.imag, vz.real, vz.imag, np.array(d)]
     if not law:
         args.append(np.array(tsfrac * dl.lower))
+        if design.control.implementation == "safe":  # the command filter's states, as large as vartheta
+            state = {name: amp * (rng.standard_normal((2, f.Nm)) + 1j * rng.standard_normal((2, f.Nm)))
+                     for name, f in ctrl.laws.items()}
+            args += state_arguments(ctrl.laws, "safe", state)
     return args
 
 

@@ -16,6 +16,7 @@ from click.testing import CliRunner
 from support import design_path, on_grid, toml_doc
 from test_simulate import small
 
+from toolkit.budget import COMMANDS, check_budget, command_budget
 from toolkit.cli import main
 from toolkit.codegen.budget import c_bytes_estimate, work_doubles_estimate
 from toolkit.codegen.writer import generate
@@ -23,15 +24,17 @@ from toolkit.exceptions import BudgetError, DesignError
 from toolkit.model.budget import BASELINE, format_bytes, memory_limit, parse_size
 from toolkit.model.loader import load_design, parse_design
 from toolkit.proof.conditioning import check_design
-from toolkit.sim.budget import COMMANDS, check_budget, command_budget
 from toolkit.sim.loop import simulate
 from toolkit.sim.options import SimulationOptions
 
 
 def _edited(tmp_path, name: str, key: str, value) -> str:
-    """designs/<name>.toml with the line `key = ...` (a unique key) set to value."""
+    """designs/<name>.toml with the line `key = ...` (a unique key) set to value (and, for grid.M,
+    the actuator grid kept at 51 nodes: it defaults to M, and the loader needs D/K >= Ts)."""
     text, n = re.subn(rf"^{key} = .*$", f"{key} = {value!r}", design_path(name).read_text(), flags=re.MULTILINE)
     assert n == 1
+    if key == "M" and "actuator_nodes" not in text:
+        text = text.replace("[grid]\n", "[grid]\nactuator_nodes = 51\n")
     p = tmp_path / f"{name}-{key}.toml"
     p.write_text(text)
     return str(p)
@@ -48,7 +51,8 @@ def test_a_hundred_thousand_rings_are_refused_by_every_command_that_needs_them(t
     path = _edited(tmp_path, "lam10-delay2", "M", 100000)
     out = tmp_path / "o"
     for cmd in (["check", path], ["codegen", path, "--out", str(out)],
-                ["simulate", path, "--out", str(out), "--sample-time", "2e-5", "--quiet"]):
+                ["simulate", path, "--out", str(out), "--quiet"], ["robustness", path, "--out", str(out)],
+                ["roa", path, "--out", str(out), "--quiet"], ["export", path, "--out", str(out)]):
         line = _one_line(CliRunner().invoke(main, cmd))
         assert "grid.M: 100000 rings" in line or "grid.M: 100000 x 50 agents" in line, line
         assert "GiB" in line and f"limit {format_bytes(memory_limit())}" in line, line
@@ -59,12 +63,20 @@ def test_a_hundred_thousand_rings_are_refused_by_every_command_that_needs_them(t
 
 
 def test_a_nanosecond_sample_time_passes_check_and_is_refused_by_simulate(tmp_path):
+    """check answers (its sampling verdict left out: a delay line of 2e9 taps), and reports that
+    simulate, robustness and roa would be refused; they refuse, naming simulation.sample_time."""
     path = _edited(tmp_path, "lam10-delay2", "sample_time", 1e-9)
     res = CliRunner().invoke(main, ["check", path, "--json"])
     assert res.exit_code == 0, res.output
-    sim = json.loads(res.stdout)["budget"]["simulate"]
+    doc = json.loads(res.stdout)
+    sim = doc["budget"]["simulate"]
     assert sim["fits"] is False and sim["driver"]["key"] == "simulation.sample_time"
     assert sim["samples"] == pytest.approx(2 * (40 / 1e-9 + 1), rel=1e-9)
+    assert doc["sampling"]["verdict"] == "not computed" and "simulation.sample_time: 2e+09 taps" in doc["sampling"]["reason"]
+    assert doc["budget"]["check"]["adjustments"] == {"sampling": False} and doc["budget"]["check"]["fits"]
+    for cmd in ("robustness", "roa"):
+        assert not doc["budget"][cmd]["fits"] and doc["budget"][cmd]["driver"]["key"] == "simulation.sample_time"
+    assert doc["budget"]["export"]["fits"]  # the exported model does not grow with the samples
     text = CliRunner().invoke(main, ["check", path])  # the table: a row per command, and the refusal
     assert text.exit_code == 0 and text.stdout.rstrip().endswith("verdict: ok"), text.output
     rows = [ln.split("│")[1].strip() for ln in text.stdout.splitlines() if ln.count("│") == 7]
@@ -73,6 +85,12 @@ def test_a_nanosecond_sample_time_passes_check_and_is_refused_by_simulate(tmp_pa
     out = tmp_path / "run"
     line = _one_line(CliRunner().invoke(main, ["simulate", path, "--out", str(out), "--quiet"]))
     assert "simulation.sample_time: 4e+10 samples need about" in line and "TiB" in line, line
+    line = _one_line(CliRunner().invoke(main, ["robustness", path]))
+    assert "simulation.sample_time: 4e+09 taps of the delay line (2 D/Ts: the delay margin's scan) need" in line, line
+    line = _one_line(CliRunner().invoke(main, ["robustness", path, "--out", str(out)]))  # and the map's delays
+    assert "simulation.sample_time: 53 delays of up to 4e+09 taps" in line, line
+    line = _one_line(CliRunner().invoke(main, ["roa", path, "--out", str(out), "--quiet"]))
+    assert "simulation.sample_time:" in line and "samples" in line, line
     assert not out.exists() and not list(tmp_path.glob(".run*"))
 
 
@@ -86,7 +104,7 @@ def test_the_loader_refuses_an_absurd_grid_by_arithmetic():
     tracemalloc.stop()
     assert info.value.key == "grid.M" and isinstance(info.value, DesignError) and peak < 1e6
     assert "1000000000 x 1000000000 agents" in str(info.value)
-    doc["grid"].update(M=2000, N=2000)
+    doc["grid"].update(M=2000, N=2000, actuator_nodes=51)
     with pytest.raises(BudgetError):
         parse_design(doc, max_memory="100M")
     assert parse_design(doc, max_memory="1P").grid.M == 2000
@@ -141,8 +159,29 @@ def _traced_peak(fn) -> float:
 def test_check_estimate_against_its_measured_peak():
     d = on_grid(parse_design(toml_doc("lam10-delay2")), 301, 8, 51)
     measured = _traced_peak(lambda: check_design(d))
-    estimate = command_budget(d, "check").peak - BASELINE
+    estimate = command_budget(d, "check").phases["run"]
     assert 1.0 <= estimate / measured <= 1.6, (estimate, measured)
+
+
+@pytest.mark.parametrize("case", ["301x8", "paper-L2000"])
+def test_certificate_estimate_against_its_measured_peak(case):
+    """check's sampling verdict (one certificate of the implemented loop) against numpy's traced
+    peak: on 301 rings (the laws' matrices) and on a delay line of 2000 taps (the winding count's
+    circle of 16384 points); the estimate bounds it (its fixed part, the blocks of the products,
+    is a third to a half of it on grids this small)."""
+    from toolkit.analysis import lagloop
+    from toolkit.cli.check import sampling_verdict
+
+    if case == "301x8":
+        d = on_grid(parse_design(toml_doc("lam10-delay2")), 301, 8, 51)
+    else:
+        doc = toml_doc("paper")
+        doc["simulation"]["sample_time"] = 1e-3
+        d = parse_design(doc)
+    lagloop._plant_part.cache_clear()  # its plant parts are allocated again, as in a fresh process
+    measured = _traced_peak(lambda: sampling_verdict(d))
+    estimate = command_budget(d, "check").phases["sampling"]
+    assert 1.0 <= estimate / measured <= 3.0, (estimate, measured)
 
 
 def test_simulation_estimate_against_its_measured_peak():
@@ -165,11 +204,46 @@ def test_generated_c_size_against_its_estimate(grid):
     assert 1.0 <= work_doubles_estimate(d) / g.work["sz_w"] <= 1.5, (work_doubles_estimate(d), g.work)
 
 
+@pytest.mark.parametrize("grid, coordinates", [((21, 16), "agents"), ((41, 32), "eigen")], ids=["21x16", "41x32"])
+def test_exported_bytes_against_their_estimate(tmp_path, grid, coordinates):
+    """The export's files (grids not among the five of the fit) against `export_bytes`."""
+    from toolkit.sim.budget import export_bytes
+    from toolkit.sim.export import export_model
+
+    d = on_grid(small(), *grid)
+    res = export_model(d, tmp_path / "m", coordinates=coordinates)
+    assert 1.0 <= export_bytes(d, coordinates) / sum(res.files.values()) <= 1.3, res.files
+
+
+def test_roa_uses_fewer_workers_rather_than_refusing(monkeypatch):
+    """A machine of four cores and room for two workers' runs: two are used (a note says so); four
+    asked for explicitly are refused naming --workers; one run that does not fit names its key."""
+    from toolkit.sim import budget as sim_budget
+
+    monkeypatch.setattr(sim_budget.os, "cpu_count", lambda: 4)
+    d = load_design(design_path("lam12-delay05"))
+    one, four = (command_budget(d, "roa", workers=w, compiled=False) for w in (1, 4))
+    assert four.phases["runs"] == pytest.approx(4 * one.phases["runs"])  # the workers run at once
+    limit = BASELINE + 2.5 * one.phases["runs"]
+    assert one.phases["weights"] < 2.5 * one.phases["runs"]
+    b = check_budget(d, "roa", limit, compiled=False)
+    assert b.adjustments == {"workers": 2} and b.notes == ("2 workers instead of 4 to fit the memory limit",)
+    with pytest.raises(BudgetError) as info:
+        check_budget(d, "roa", limit, workers=4, compiled=False)
+    assert info.value.key == "--workers"
+    with pytest.raises(BudgetError) as info:
+        check_budget(d, "roa", BASELINE + 0.5 * one.phases["runs"], workers=4, compiled=False)
+    assert info.value.key == one.driver.key != "--workers"
+
+
 def test_check_reports_every_command():
     res = CliRunner().invoke(main, ["check", str(design_path("lam14-delay1")), "--json"])
     assert res.exit_code == 0, res.output
-    budget = json.loads(res.stdout)["budget"]
-    assert set(budget) == {"check", "gains", "simulate", "codegen"}
+    doc = json.loads(res.stdout)
+    budget = doc["budget"]
+    assert tuple(budget) == COMMANDS == ("check", "gains", "simulate", "codegen", "robustness", "roa", "export")
     for b in budget.values():
         assert b["fits"] and b["peak_bytes"] > BASELINE and b["seconds"] > 0 and b["limit_bytes"] == memory_limit()
     assert budget["simulate"]["samples"] == 2 * 1001 and budget["simulate"]["modes"] == 2 * 50 * 49
+    # the check's own budget holds its sampling verdict, which it computed
+    assert budget["check"]["phases"]["sampling"] > 0 and doc["sampling"]["verdict"] in ("stable", "unstable")

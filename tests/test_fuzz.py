@@ -1,8 +1,9 @@
 """Hostile input: random design files (tests/fuzzing.py) against the loader and every command.
 
 The loader either returns a Design or raises DesignError naming a key, on one line; nothing else
-escapes it.  Every command answers such a file with exit 0 or 2 (3 for a diverged simulation),
-never a traceback and never exit 70 (an internal error).  The examples are derandomised and no
+escapes it.  Every command (check, gains, simulate, codegen, robustness, roa, export) answers such
+a file with exit 0 or 2 (3 for a diverged simulation), never a traceback and never exit 70 (an
+internal error); those that write --out write it whole or not at all.  The examples are derandomised and no
 example database is kept (the profile below); FORMATION_FUZZ_SCALE multiplies their numbers
 (docs/reliability.md lists the counts CI runs), FORMATION_FUZZ_RANDOM=1 draws new ones."""
 
@@ -34,7 +35,8 @@ settings.register_profile(
 )
 
 #: Examples per test in CI (times FORMATION_FUZZ_SCALE).
-EXAMPLES = {"loader": 3000, "check": 150, "gains": 60, "simulate": 30, "codegen": 15}
+EXAMPLES = {"loader": 3000, "check": 150, "gains": 60, "simulate": 30, "codegen": 15, "robustness": 8, "roa": 5,
+            "export": 8}
 
 
 def _examples(name: str) -> int:
@@ -116,7 +118,7 @@ def no_compiler(monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-for-the-fuzzer")
 
 
-def _writes_out_whole(tmp_path_factory, command: str, doc: dict, extra: list[str], stamp: str, allowed):
+def _writes_out_whole(tmp_path_factory, command: str, doc: dict, extra: list[str], stamp: str, allowed=(0, 2)):
     """A command that writes --out: a clean answer, its stamp file exactly when it did not refuse
     (exit 2), and nothing beside --out (no staging, no lock).  Documents too large to run cheaply
     run against a 1 MB limit (refused after loading and budgeting)."""
@@ -140,3 +142,26 @@ def test_simulate_exits_0_2_or_3(tmp_path_factory, no_compiler, doc):
 @given(doc=command_documents)
 def test_codegen_exits_0_or_2(tmp_path_factory, no_compiler, doc):
     _writes_out_whole(tmp_path_factory, "codegen", doc, ["--no-build"], "codegen.json", (0, 2))
+
+
+@_fuzz("robustness")
+@given(doc=command_documents)
+def test_robustness_exits_0_or_2(tmp_path_factory, doc):
+    """The point and its margins (the map and the figures cost seconds more for every valid
+    document: --out is held by tests/test_reliability_commands.py)."""
+    path = _write(tmp_path_factory, "robustness", doc)
+    _assert_clean(_invoke(["robustness", str(path), "--json", *([] if cheap(doc) else ["--max-memory", "1M"])]))
+
+
+@_fuzz("roa")
+@given(doc=command_documents)
+def test_roa_exits_0_or_2(tmp_path_factory, no_compiler, doc):
+    """One law at the design's own delay, a short t_end, one worker process."""
+    _writes_out_whole(tmp_path_factory, "roa", doc, ["--quiet", "--json", "--law", "paper", "--delays", "1",
+                                                     "--t-end", "0.2", "--workers", "1"], "roa.json")
+
+
+@_fuzz("export")
+@given(doc=command_documents, coordinates=st.sampled_from(["modes", "agents", "eigen"]))
+def test_export_exits_0_or_2(tmp_path_factory, doc, coordinates):
+    _writes_out_whole(tmp_path_factory, "export", doc, ["--coordinates", coordinates], "layout.json")

@@ -16,6 +16,7 @@ Nothing here imports the rest of the toolkit: every layer may import this module
 from __future__ import annotations
 
 __all__ = [
+    "AnalysisError",
     "BudgetError",
     "CodegenError",
     "CompilerNotFound",
@@ -64,6 +65,11 @@ class BudgetError(DesignError):
 
 class SimulationError(_KeyedError, ValueError):
     """An invalid simulation option; `key` names the option (``sample_time``, ``dhat``, ...)."""
+
+
+class AnalysisError(_KeyedError, ValueError):
+    """Bad input to the analysis of the implemented loop (toolkit.analysis); `key` names the
+    option (``delay``, ``dhat``, ``sample_time``, ``implementation``, ``points``, ...)."""
 
 
 class KernelError(ToolkitError, ValueError):

@@ -1,7 +1,9 @@
 """The `formation` command: thin over the toolkit, one module per subcommand (docs/cli.md).
 
 Exit codes: 0 success (an ill-conditioned but valid design included), 2 bad input (design file,
-arguments: one line on stderr naming the key, no traceback), 3 a run that diverged.
+arguments, a budget above the memory limit, an unwritable or busy --out: one line on stderr naming
+the key, no traceback), 3 a run that diverged, 70 an internal error, 130/143 interrupted
+(`common.guarded`, on every command).
 """
 
 from __future__ import annotations
@@ -10,7 +12,10 @@ import click
 
 from .check import check
 from .codegen import codegen
+from .export import export
 from .gains import gains
+from .roa import roa
+from .robustness import robustness
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -22,5 +27,5 @@ def main():
     """Delay-adaptive PDE-backstepping control of 3-D multi-agent formations."""
 
 
-for _command in (check, gains, simulate, codegen):
+for _command in (check, gains, simulate, codegen, export, roa, robustness):
     main.add_command(_command)

@@ -2,9 +2,13 @@
 conditioning and what each command would cost (docs/cli.md).
 
 Unstable modes, growth over one delay, kernel peaks at D_lo and D_hi, double-precision
-feasibility, the continuum vs network formation, and every command's estimated peak memory and
-wall time on this machine (toolkit.sim.budget.command_budgets).  Exit codes: 0 (an
-ill-conditioned but valid design included), 2 bad input or a design over the memory budget.
+feasibility, the continuum vs network formation, the sampling verdict (the known-delay loop's
+spectral radius at the design's own Ts and implementation, toolkit.analysis), and every command's
+estimated peak memory and wall time on this machine (toolkit.budget.command_budgets).  The
+sampling verdict is computed only when it fits the memory limit with the rest of the check (a
+nanosecond sample time makes its delay line billions of taps long): otherwise the report says
+why it was left out.  Exit codes: 0 (an ill-conditioned but valid design included), 2 bad input
+or a design over the memory budget.
 """
 
 from __future__ import annotations
@@ -15,13 +19,14 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from ..analysis.certificate import sampled_loop_certificate
+from ..budget import command_budgets
 from ..exceptions import ToolkitError
 from ..model.budget import format_bytes
 from ..proof.conditioning import check_design
-from ..sim.budget import command_budgets
 from .common import enforce_budget, guarded, jsonable, max_memory_option, read_design
 
-__all__ = ["check"]
+__all__ = ["check", "sampling_verdict"]
 
 
 def _fmt(x: float) -> str:
@@ -60,11 +65,15 @@ def check(design, as_json, max_memory):
     kernel peaks at D_lo and D_hi, double-precision feasibility, formation differences, and the
     estimated memory and time of every command."""
     d = read_design(design, max_memory)
-    enforce_budget(d, "check", design, max_memory)
+    budget = enforce_budget(d, "check", design, max_memory)
     report = check_design(d)
+    if budget.adjustments.get("sampling", True):
+        sampling = sampling_verdict(d)
+    else:
+        sampling = {"verdict": "not computed", "reason": budget.notes[0]}
     budgets = command_budgets(d, max_memory)
     if as_json:
-        doc = report.to_dict()
+        doc = {**report.to_dict(), "sampling": sampling}
         doc["budget"] = {cmd: _budget_dict(b) for cmd, b in budgets.items()}
         click.echo(json.dumps(jsonable(doc), indent=2))
         return
@@ -99,9 +108,13 @@ def check(design, as_json, max_memory):
             f"{name}: lam' = {complex(*lp):.6g}; continuum vs network formation: max |difference| = "
             f"{fr.steady_state_difference:.3g} ({fr.steady_state_relative:.3g} relative)"
         )
-    con.print(_budget_table(budgets))
     for msg in report.messages:
         con.print(f"[yellow]{msg}[/yellow]")
+    if "reason" in sampling:
+        con.print(f"[yellow]sampling: {sampling['reason']}[/yellow]")
+    else:
+        con.print(_sampling_table(d, sampling))
+    con.print(_budget_table(budgets))
     for cmd, b in budgets.items():
         if isinstance(b, ToolkitError):
             con.print(f"[yellow]{cmd} would stop before it allocates: {b}[/yellow]")
@@ -109,3 +122,44 @@ def check(design, as_json, max_memory):
             con.print(f"[yellow]{cmd} would be refused: {b.driver.key}: {b.message()}[/yellow]")
     colour = "green" if report.verdict == "ok" else "red"
     con.print(f"verdict: [{colour}]{report.verdict}[/{colour}]")
+
+
+def _sampling_table(d, sampling: dict) -> Table:
+    t = Table(title="sampling: the known-delay loop at the design's Ts (formation robustness)")
+    for col in ("implementation", "Ts", "D/(K Ts)", "spectral radius", "decay rate [1/s]", "worst", "verdict"):
+        t.add_column(col, justify="right")
+    K = d.grid.actuator_nodes - 1
+    t.add_row(sampling["implementation"], f"{sampling['sample_time']:g}", _fmt(sampling["delay"] / (K * sampling["sample_time"])),
+              f"{sampling['spectral_radius']:.8f}", _fmt(sampling["decay_rate"]),
+              f"{sampling['worst']['field']}, n = {sampling['worst']['mode']}", sampling["verdict"])
+    return t
+
+
+def sampling_verdict(design) -> dict:
+    """The known-delay spectral radius of the implemented loop at the design's own Ts and
+    implementation (toolkit.sampled_loop_certificate): the `sampling` key of `check --json`.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+
+    Returns
+    -------
+    dict
+        implementation, sample_time, delay, spectral_radius, decay_rate, stable, worst {field,
+        mode}, radius_error (the round-off bound on r), verdict ("stable", "unstable", or "not
+        resolved in double precision" when radius_error exceeds |1 - r|).
+    """
+    c = sampled_loop_certificate(design)
+    return {
+        "implementation": c.implementation,
+        "sample_time": c.sample_time,
+        "delay": c.delay,
+        "spectral_radius": c.spectral_radius,
+        "decay_rate": c.decay_rate,
+        "stable": c.stable,
+        "worst": {"field": c.worst[0], "mode": c.worst[1]},
+        "radius_error": c.radius_error,
+        "verdict": ("stable" if c.stable else "unstable") if c.resolved else "not resolved in double precision",
+    }

@@ -9,6 +9,7 @@ file, output directory, compiler, budget), one line on stderr and no traceback (
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
@@ -19,7 +20,8 @@ from ..codegen.writer import DEFAULT_OPT, STAMP, STRICT_FLAGS, generate
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import CodegenError, OutputError, ToolkitError
 from ..io import output_directory
-from .common import enforce_budget, fail, guarded, max_memory_option, read_design
+from ..model.design import LAWS
+from .common import enforce_budget, fail, guarded, max_memory_option, read_design, with_implementation
 
 __all__ = ["codegen"]
 
@@ -47,6 +49,10 @@ def _size(nbytes: int) -> str:
     "(control_law); gains: the law's gains at Dh (controller_gains); law_gains: the law from those "
     "gains (control_law_gains); law_fixed: the law with gains at delay.initial_estimate (control_law_fixed).",
 )
+@click.option("--implementation", default=None, metavar="paper|safe",
+              help="The law's implementation (default: the design's control.implementation; docs/robustness.md).")
+@click.option("--law", type=click.Choice(LAWS), default=None,
+              help="The update law of the step (default: the design's adaptation.law; docs/adaptation.md).")
 @click.option("--cc", default=None, metavar="CC", help="C compiler (default: $CC, else gcc).")
 @click.option(
     "--opt",
@@ -59,14 +65,16 @@ def _size(nbytes: int) -> str:
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even when the hash is unchanged.")
 @max_memory_option
 @guarded
-def codegen(design_path, out_dir, kernels, function, cc, opt, no_build, force, max_memory):
+def codegen(design_path, out_dir, kernels, function, implementation, law, cc, opt, no_build, force, max_memory):
     """Generate C for one controller step of DESIGN into DIR, and build it.
 
     DIR receives controller_step.c/.h (CasADi), a wrapper unit, a Makefile, main.c (benchmark),
     README.md (embedding) and codegen.json (the design's hash).  Unchanged hash: nothing is
     regenerated or rebuilt.
     """
-    design = read_design(design_path, max_memory)
+    design = with_implementation(read_design(design_path, max_memory), implementation)
+    if law is not None:
+        design = design.replace(adaptation=dataclasses.replace(design.adaptation, law=law))
     enforce_budget(design, "codegen", design_path, max_memory, build=not no_build)
     try:
         if not no_build:

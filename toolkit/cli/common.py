@@ -12,6 +12,7 @@ previous output left as it was).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -24,7 +25,7 @@ import numpy as np
 
 from ..exceptions import Interrupted, ToolkitError
 from ..io import interruptible
-from ..model.design import Design
+from ..model.design import IMPLEMENTATIONS, Design
 from ..model.loader import load_design
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "jsonable",
     "max_memory_option",
     "read_design",
+    "with_implementation",
 ]
 
 EXIT_BAD_INPUT = 2
@@ -59,7 +61,7 @@ def read_design(path: str, max_memory=None) -> Design:
 
 
 def max_memory_option(fn):
-    """The --max-memory SIZE option of the commands that allocate (check, gains, simulate, codegen)."""
+    """The --max-memory SIZE option of every command that allocates (all of them)."""
     return click.option(
         "--max-memory",
         default=None,
@@ -70,27 +72,29 @@ def max_memory_option(fn):
 
 
 def enforce_budget(design: Design, command: str, path: str, max_memory=None, **settings):
-    """`toolkit.check_budget` for a command: the budget that fits, or one line naming the key and exit 2.
+    """`toolkit.check_budget` for a command: the budget that fits, or one line naming the key and exit 2
+    (the budget's notes, e.g. thinned frames or fewer workers, are printed on stderr by the command).
 
     Parameters
     ----------
     design : Design
         The design.
     command : str
-        The command ("check", "gains", "simulate", "codegen").
+        The command (`toolkit.budget.COMMANDS`).
     path : str
         The design file (the message's first word).
     max_memory : str, optional
         --max-memory.
     **settings
-        The command's settings of `toolkit.sim.budget.check_budget` (options, compare, figures,
-        build); another keyword is a TypeError there.
+        The command's settings of `toolkit.budget.command_budget` (simulate: options, compare,
+        figures; codegen: build; robustness: delay, with_map, points, figures, sample_time; roa:
+        laws, delays, workers, t_end; export: coordinates); another keyword is a TypeError there.
 
     Returns
     -------
     Budget
     """
-    from ..sim.budget import check_budget
+    from ..budget import check_budget
 
     try:
         return check_budget(design, command, max_memory, **settings)
@@ -136,6 +140,16 @@ def guarded(fn):
                  EXIT_INTERNAL)
 
     return wrapper
+
+
+def with_implementation(design: Design, implementation: str | None) -> Design:
+    """The design with `--implementation` applied (None: unchanged); one line and exit 2 when it
+    is neither "paper" nor "safe"."""
+    if implementation is None:
+        return design
+    if implementation not in IMPLEMENTATIONS:
+        fail(f"--implementation: must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}")
+    return design.replace(control=dataclasses.replace(design.control, implementation=implementation))
 
 
 def jsonable(x, path: str = ""):

@@ -11,8 +11,10 @@ physical memory and a cgroup limit) unless ``--max-memory`` sets it.
 
 This module holds the estimates that need only the design's sizes (each names the function that
 allocates what it counts); which of them a command allocates, and in which phase, is accounted
-where the command lives: toolkit.proof.budget (check, gains), toolkit.codegen.budget (codegen and
-the compile a simulation may need), toolkit.sim.budget (simulate, and `check_budget` for all).
+where the command lives: toolkit.proof.budget (check, gains, the normalised law's weights),
+toolkit.codegen.budget (codegen and the compile a simulation may need), toolkit.sim.budget
+(simulate, roa, export), toolkit.analysis.budget (robustness, check's sampling verdict); the one
+entry point for all of them, `check_budget`, is toolkit.budget (the layer above sim and analysis).
 Every estimate was compared with measured peaks (tests/test_budget.py, benchmarks/bench_budget.py).
 
 Work: the floating-point operations of the heavy kernels, divided by this machine's rates
@@ -32,6 +34,8 @@ from .machine import machine_memory
 __all__ = [
     "BASELINE",
     "DEFAULT_FRACTION",
+    "FIGURE_BYTES",
+    "PLOTTING_LIBRARIES",
     "Budget",
     "MemoryItem",
     "chain_bytes",
@@ -47,8 +51,13 @@ __all__ = [
 #: The limit, as a fraction of the machine's memory, when --max-memory is not given.
 DEFAULT_FRACTION = 1.0 / 3.0
 #: Resident memory of a command before its own arrays: Python, numpy, scipy, casadi, the toolkit
-#: (measured 96-100 MB; simulate adds xarray, netCDF4 and matplotlib, see toolkit.sim.budget).
-BASELINE = 110e6
+#: (measured 124-127 MB with every layer imported; simulate adds xarray, netCDF4 and matplotlib:
+#: `PLOTTING_LIBRARIES`; robustness python-control: toolkit.analysis.budget).
+BASELINE = 130e6
+#: matplotlib (and, to write a run, xarray and netCDF4), imported by a command that writes figures.
+PLOTTING_LIBRARIES = 80e6
+#: One figure at 150 dpi: its canvas and PNG buffer (five figures of a run measured 60 MB).
+FIGURE_BYTES = 12e6
 _COMPLEX = 16
 _REAL = 8
 _UNITS = {"": 1, "b": 1, "k": 2**10, "m": 2**20, "g": 2**30, "t": 2**40, "p": 2**50}

@@ -25,7 +25,7 @@ FFT order (`numpy.fft.fftfreq(N, 1/N)`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sps
@@ -63,9 +63,17 @@ def angular_eigenvalues(N: int) -> np.ndarray:
     return (2.0 - 2.0 * np.cos(angular_modes(N) * h_theta)) / h_theta**2
 
 
+@lru_cache(maxsize=16)
+def _phase_cached(N: int) -> np.ndarray:
+    out = np.where(angular_modes(N) % 2 == 0, 1.0, -1.0)
+    out.setflags(write=False)
+    return out
+
+
 def _phase(N: int) -> np.ndarray:
-    # exp(-j n pi) = (-1)^n: the grid starts at theta = -pi, not 0.
-    return np.where(angular_modes(N) % 2 == 0, 1.0, -1.0)
+    # exp(-j n pi) = (-1)^n: the grid starts at theta = -pi, not 0 (computed once per N: the
+    # simulator converts at every sample)
+    return _phase_cached(N)
 
 
 def to_angular_modes(values, axis: int = -1) -> np.ndarray:
@@ -151,6 +159,26 @@ class Chain:
         """b_l = 2 h nu sin(l pi (1 - h)): how the leader at s = 1 drives mode l."""
         ell = np.arange(1, self.M - 1)
         return 2.0 * self.h * self.nu * np.sin(ell * np.pi * (1.0 - self.h))
+
+    @cached_property
+    def eigen_transform(self) -> np.ndarray:
+        """S (m x m): xi = S e, xi_l = 2 h sum_q sin(l pi q h) r^q e_q, the sine coefficients of
+        phi_q = r^q e_q on the follower rings q = 1..M-2 (the chain's exact modes).  S A_n S^{-1}
+        = diag(sigma_l - mu_n), S (a e_{M-2}) = b_l r^{M-1} (`input_gain`, `weights`)."""
+        return 2.0 * self.h * sine_basis(self.M) * self.weights[1:-1][None, :]
+
+    @cached_property
+    def eigen_inverse(self) -> np.ndarray:
+        """S^{-1} (m x m): e_q = r^{-q} sum_l sin(l pi q h) xi_l (the sine basis is its own inverse
+        up to 2h)."""
+        return sine_basis(self.M) / self.weights[1:-1][:, None]
+
+    @property
+    def eigen_condition(self) -> float:
+        """The condition number of `eigen_transform` (2h psi^2 = I): the spread max/min |r^q| over
+        the follower rings, |r|^(M-3) or its inverse (1 for beta = 0)."""
+        w = np.abs(self.weights[1:-1])
+        return float(w.max() / w.min())
 
     def mode_matrix(self, mu: float) -> np.ndarray:
         """Dense (M-2)x(M-2) matrix of the unsymmetrised follower chain for eigenvalue mu."""

@@ -8,7 +8,10 @@ chain (8 m^3 flops) and an LU inverse; then the kernel peaks of every unstable a
 
 gains: the kernel norms (continuum kernels only: the grid does not enter), the paper's bounds on a
 dense grid and the M1 optimiser; its cost does not depend on the design's sizes (measured 28 MB
-and 4-7 s on the reference machine), so it is a constant scaled by the measured rate.
+and 4-7 s on the reference machine), so it is a constant scaled by the measured rate.  The same
+optimum gives the normalised update law its weights b1, b2 (toolkit.proof.normalizer): every
+command that builds that law's step (simulate, codegen, roa) pays it once per process
+(`weights_items`), unless the design's [conditions] set both.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from ..model.budget import (
 )
 from ..model.machine import machine_rates, slowdown
 
-__all__ = ["check_budget_of", "gains_budget_of", "unstable_mode_bound"]
+__all__ = ["check_budget_of", "gains_budget_of", "unstable_mode_bound", "weights_items"]
 
 _GAINS_SECONDS = 7.0  # formation gains on the reference machine (4.3 s lam10-delay2, 7.1 s paper)
 _GAINS_BYTES = 60e6  # measured 28 MB above the baseline; ipopt's work arrays vary with the start
@@ -95,3 +98,27 @@ def gains_budget_of(design, max_memory=None) -> Budget:
     items = (MemoryItem("the kernel norms and the M1 optimiser", "conditions", "the proof's constants", _GAINS_BYTES),)
     seconds = _GAINS_SECONDS * slowdown()
     return Budget("gains", items, memory_limit(max_memory), seconds=seconds)
+
+
+def weights_items(design, phase: str = "weights") -> tuple[tuple[MemoryItem, ...], float]:
+    """What the normalised law's weights b1, b2 cost a command: the gains optimum
+    (toolkit.proof.normalizer.certified_optimum), or nothing when [conditions] sets b1 and b2.
+
+    Parameters
+    ----------
+    design : Design
+        The design.
+    phase : str
+        The phase of the item (the optimum is freed before the run allocates).
+
+    Returns
+    -------
+    (tuple of MemoryItem, float)
+        The optimiser's memory and its seconds on this machine.
+    """
+    over = design.conditions
+    if over.b1 is not None and over.b2 is not None:
+        return (), 0.0
+    item = MemoryItem("the gains optimum (the normalised law's weights b1, b2)", "conditions", "the proof's constants",
+                      _GAINS_BYTES, phase)
+    return (item,), _GAINS_SECONDS * slowdown()

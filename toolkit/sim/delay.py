@@ -9,6 +9,9 @@ Phi_k).  Before the switch nothing was commanded: S_k = 0 for k < 0.  The held s
   interval [-Ts, 0] ramps from the pre-switch value 0 to S_0.
 * "zoh" (zero-order hold): S(t) = S_k on [t_k, t_{k+1}), S(t) = 0 for t < 0.
 
+`hold_before` replaces the pre-switch value 0 by a held command S_{-1} (the one that kept the
+initial formation's leaders in place): then S(t) = S_{-1} for t <= -Ts (FOH) or t < 0 (ZOH).
+
 The plant receives S(t - D) with the TRUE delay D, which the controller never sees.  With the FOH,
 S(t - D) on [t, t + Ts] needs the sample at t - D + Ts <= t (D >= Ts, enforced by the design
 loader), so the delayed FOH is causal: physically a causal FOH whose own lag of one sample is
@@ -25,14 +28,36 @@ is aligned with the samples (D/K a multiple of Ts).  Nodes must lie at or before
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..exceptions import DelayError
+from ..numerics.hold import HOLDS, SNAP, hold_taps, locate, piece_points
 
-__all__ = ["HOLDS", "DelayLine"]
+__all__ = ["HOLDS", "DelayLine", "kink_fraction"]
 
-HOLDS = ("foh", "zoh")
-_SNAP = 1e-9  # relative to Ts: a time this close to a sample time is that sample time
+
+def kink_fraction(delay: float, sample_time: float) -> float | None:
+    """Where the delayed hold S(t - D) kinks (FOH) or jumps (ZOH) inside each sample [t_k, t_k + Ts]:
+    at t_k + a Ts with a = frac(D/Ts), the place `DelayLine.breakpoints` splits the plant's step.
+
+    Parameters
+    ----------
+    delay : float
+        D [s], positive.
+    sample_time : float
+        Ts [s], positive.
+
+    Returns
+    -------
+    float or None
+        a in (0, 1); None when D/Ts is a whole number (to within the line's snap, 1e-9 of a sample):
+        the held input is then linear (or constant) over every sample.
+    """
+    x = delay / sample_time
+    a = x - math.floor(x)
+    return a if SNAP < a < 1.0 - SNAP else None
 
 
 class DelayLine:
@@ -51,6 +76,14 @@ class DelayLine:
         # row j + 1 holds sample j; row 0 is the pre-switch sample S_{-1} = 0
         self._data = {name: np.zeros((capacity + 2, n), dtype=complex) for name, n in channels.items()}
 
+    def hold_before(self, values: dict) -> None:
+        """The pre-switch sample S_{-1} of every channel (default 0), held for all earlier times;
+        before the first `push` only."""
+        if self.count:
+            raise DelayError("the pre-switch sample is set before the first sample")
+        for name, arr in self._data.items():
+            arr[0] = values[name]
+
     def push(self, values: dict) -> None:
         """Append sample k = count for every channel."""
         for name, arr in self._data.items():
@@ -60,16 +93,13 @@ class DelayLine:
         self.count += 1
 
     def _locate(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """Sample index k and fraction a with t = (k + a) Ts, snapped to sample times."""
-        x = np.asarray(t, dtype=float) / self.Ts
-        r = np.rint(x)
-        near = np.abs(x - r) < _SNAP * np.maximum(1.0, np.abs(x))
-        k = np.where(near, r, np.floor(x)).astype(int)
-        a = np.where(near, 0.0, x - k)
-        return k, a
+        """Sample index k and fraction a with t = (k + a) Ts, snapped to sample times
+        (toolkit.numerics.hold.locate)."""
+        return locate(np.asarray(t, dtype=float) / self.Ts)
 
     def value(self, name: str, t) -> np.ndarray:
-        """The held signal S(t) (shape t.shape + (n,))."""
+        """The held signal S(t) (shape t.shape + (n,)): the hold's weights on the samples
+        (toolkit.numerics.hold.hold_taps), vectorised over t."""
         if np.isscalar(t):
             return self._value_at(name, float(t))
         k, a = self._locate(t)
@@ -85,24 +115,17 @@ class DelayLine:
         return (1.0 - a) * data[k0] + a * data[np.minimum(k1, data.shape[0] - 1)]
 
     def _value_at(self, name: str, t: float) -> np.ndarray:
-        """`value` at one time (the loop's hot path; the same arithmetic as the array version)."""
-        x = t / self.Ts
-        r = round(x)
-        if abs(x - r) < _SNAP * max(1.0, abs(x)):
-            k, a = int(r), 0.0
-        else:
-            k = int(np.floor(x))
-            a = x - k
+        """`value` at one time (the loop's hot path): sum of weight x sample over `hold_taps`
+        (a sample before t = 0 is the zero row 0)."""
+        taps = hold_taps(t / self.Ts, self.hold)
         data = self._data[name]
-        if k < -1:
+        if taps[-1][0] < -1:
             return data[0]
-        if self.hold == "zoh":
-            self._check(k)
-            return data[max(k, -1) + 1]
-        self._check(k + 1 if a > 0 else k)
-        if a == 0.0:
-            return data[k + 1]
-        return (1.0 - a) * data[k + 1] + a * data[k + 2]
+        self._check(taps[-1][0])
+        if len(taps) == 1:
+            return data[taps[0][0] + 1]
+        (k0, w0), (k1, w1) = taps
+        return w0 * data[max(k0, -1) + 1] + w1 * data[k1 + 1]
 
     def _check(self, k_max: int) -> None:
         if k_max >= self.count:
@@ -110,11 +133,13 @@ class DelayLine:
 
     def segment(self, name: str, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
         """End values (w0, w1) of the held signal on [ta, tb], linear in between (no breakpoint
-        inside, see `breakpoints`): FOH the values at the ends, ZOH the held value twice."""
-        if self.hold == "zoh":
-            v = self.value(name, 0.5 * (ta + tb))
+        inside, see `breakpoints`): FOH the values at the ends, ZOH the held value twice
+        (toolkit.numerics.hold.piece_points)."""
+        xa, xb = piece_points(ta, tb, self.hold)
+        if xa == xb:
+            v = self.value(name, xa)
             return v, v
-        return self.value(name, ta), self.value(name, tb)
+        return self.value(name, xa), self.value(name, xb)
 
     def breakpoints(self, ta: float, tb: float, delay: float) -> list[float]:
         """[ta, ..., tb]: the plant times where the delayed signal S(t - delay) has a kink (FOH) or
@@ -123,7 +148,7 @@ class DelayLine:
         inner = []
         for j in range(int(k_lo), int(k_lo) + int(np.ceil((tb - ta) / self.Ts)) + 2):
             t = j * self.Ts + delay
-            if ta + _SNAP * self.Ts < t < tb - _SNAP * self.Ts:
+            if ta + SNAP * self.Ts < t < tb - SNAP * self.Ts:
                 inner.append(t)
         return [ta, *inner, tb]
 

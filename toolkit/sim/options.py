@@ -9,11 +9,15 @@ from dataclasses import dataclass
 
 from ..control.field import KERNEL_FAMILIES
 from ..exceptions import SimulationError
-from ..model.design import AdaptationSpec, Design, SimulationSpec
+from ..model.design import ESTIMATES, IMPLEMENTATIONS, LAWS, Design, SimulationSpec
 from .delay import HOLDS
 from .plant import BACKENDS
 
-__all__ = ["SimulationOptions", "prepare_design"]
+__all__ = ["INITIAL_LINES", "SimulationOptions", "prepare_design"]
+
+#: What the actuator line holds before the switch at t = 0 (docs/simulation.md): nothing, or the
+#: command that kept the initial formation's leaders in place.
+INITIAL_LINES = ("zero", "hold")
 
 
 @dataclass(frozen=True)
@@ -23,10 +27,16 @@ class SimulationOptions:
     backend      "exact" (per-mode exact discretisation, default), "casadi" (CVODES, the reference),
                  "scipy" (solve_ivp BDF of the agent network, the benchmark baseline)
     kernels      "network" (network-exact, default) or "continuum"
+    implementation  "paper" | "safe" (overrides control.implementation; docs/robustness.md)
     hold         "foh" (default) or "zoh"
     adapt        run the update law (equ-law1); False freezes Dh
     dhat         freeze Dh at this value (implies adapt=False): the mismatch study
     estimate     "shared" | "separate" (overrides adaptation.estimate)
+    law          "normalized" | "paper" (overrides adaptation.law; docs/adaptation.md)
+    initial_scale  r: the followers start at target + r (initial formation - target), and a
+                 held line (initial_line "hold") at r (g_initial - g); 1 is the design's start
+    initial_line "zero" (default: nothing was commanded before t = 0) or "hold" (the line holds
+                 the command that kept the initial formation's leaders in place)
     t_end, sample_time   override the design's [simulation] values
     output_interval      time between stored position frames (default: about 400 frames)
     diagnostics  evaluate h, P1 (both forms) and tau per field at every sample (slow, for tests)
@@ -34,22 +44,29 @@ class SimulationOptions:
                  controller's (the delay line supplies vartheta there exactly), so that the
                  piecewise-linear quadrature of ||h||^2 resolves h between the controller's nodes
     divergence_factor    the divergence bound, see the module docstring
+    stop_ratio   stop early, "regulated", once the L2 error is at most this times its initial
+                 value (the region-of-attraction runs; default: run to t_end)
     rtol, atol   tolerances of the casadi and scipy backends
     compiled     use the compiled controller (toolkit.codegen) when available
     """
 
     backend: str = "exact"
     kernels: str = "network"
+    implementation: str | None = None
     hold: str = "foh"
     adapt: bool = True
     dhat: float | None = None
     estimate: str | None = None
+    law: str | None = None
+    initial_scale: float = 1.0
+    initial_line: str = "zero"
     t_end: float | None = None
     sample_time: float | None = None
     output_interval: float | None = None
     diagnostics: bool = False
     diagnostic_refinement: int = 1
     divergence_factor: float = 1e6
+    stop_ratio: float | None = None
     rtol: float = 1e-10
     atol: float = 1e-12
     compiled: bool = True
@@ -79,17 +96,25 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
         ("backend", options.backend, BACKENDS),
         ("kernels", options.kernels, KERNEL_FAMILIES),
         ("hold", options.hold, HOLDS),
+        ("initial_line", options.initial_line, INITIAL_LINES),
     ):
         if value not in allowed:
             raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
-    if options.estimate is not None and options.estimate not in ("shared", "separate"):
-        raise SimulationError("estimate", f'must be "shared" or "separate", got {options.estimate!r}')
+    for key, allowed in (("estimate", ESTIMATES), ("law", LAWS), ("implementation", IMPLEMENTATIONS)):
+        value = getattr(options, key)
+        if value is not None and value not in allowed:
+            raise SimulationError(key, f"must be one of {', '.join(allowed)}, got {value!r}")
+    if not (isinstance(options.initial_scale, (int, float)) and math.isfinite(options.initial_scale)
+            and options.initial_scale > 0):
+        raise SimulationError("initial_scale", f"must be a positive number, got {options.initial_scale!r}")
     for key in ("t_end", "sample_time", "output_interval", "dhat"):
         v = getattr(options, key)
         if v is not None and not (math.isfinite(v) and v > 0):
             raise SimulationError(key, f"must be a positive number, got {v}")
     if not (isinstance(options.diagnostic_refinement, int) and options.diagnostic_refinement >= 1):
         raise SimulationError("diagnostic_refinement", f"must be a positive integer, got {options.diagnostic_refinement!r}")
+    if options.stop_ratio is not None and not 0 < options.stop_ratio < 1:
+        raise SimulationError("stop_ratio", f"must lie in (0, 1), got {options.stop_ratio}")
     if not options.divergence_factor > 1:
         raise SimulationError("divergence_factor", f"must exceed 1, got {options.divergence_factor}")
     sim = design.simulation
@@ -97,8 +122,12 @@ def prepare_design(design: Design, options: SimulationOptions) -> Design:
         t_end=options.t_end if options.t_end is not None else sim.t_end,
         sample_time=options.sample_time if options.sample_time is not None else sim.sample_time,
     )
-    est = options.estimate or design.adaptation.estimate
-    d = design.replace(simulation=new_sim, adaptation=AdaptationSpec(design.adaptation.rho, est))
+    ad = design.adaptation
+    adaptation = dataclasses.replace(ad, estimate=options.estimate or ad.estimate, law=options.law or ad.law)
+    control = design.control
+    if options.implementation is not None:
+        control = dataclasses.replace(control, implementation=options.implementation)
+    d = design.replace(simulation=new_sim, adaptation=adaptation, control=control)
     dl = d.delay
     if options.dhat is not None and not dl.lower <= options.dhat <= dl.upper:
         raise SimulationError("dhat", f"must lie in [delay.lower, delay.upper] = [{dl.lower}, {dl.upper}], got {options.dhat}")
