@@ -6,11 +6,17 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 
 import pytest
 import support
 
 from toolkit.model.design import Design
+
+# Hypothesis keeps caches (constants, unicode data) in its storage directory: outside the repository.
+# The fuzz tests keep no example database at all (database=None, tests/test_fuzz.py).
+if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
+    os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = os.path.join(tempfile.gettempdir(), "formation-hypothesis")
 
 pytest_plugins = ["no_skips", "pytester"]
 

@@ -112,3 +112,42 @@ def test_cli_json_keys():
         assert set(doc["fields"][f]) >= {"lam_prime", "unstable_modes", "growth_over_delay", "kernel_peak", "feasibility"}
         assert set(doc["fields"][f]["kernel_peak"]) == {"lower", "upper"}
     assert doc["verdict"] == "ill-conditioned" and any("n = 0" in m for m in doc["messages"])
+
+
+def test_growth_beyond_double_precision_is_reported_as_inf(tmp_path):
+    """exp(a D_hi) beyond double precision (the fuzzer found an overflow warning and a NaN in the
+    report at D_hi = 171 on an 11 x 8 grid): the report says inf, the verdict ill-conditioned,
+    exit 0, strict JSON."""
+    from test_simulate import small
+
+    text = small(text=True).replace("upper = 0.4", "upper = 400.0")
+    path = tmp_path / "far.toml"
+    path.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "toolkit.cli", "check", str(path), "--json"],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    a = doc["fields"]["u"]["growth_rate"]
+    assert a * 400.0 > np.log(np.finfo(float).max) and doc["fields"]["u"]["feasibility"] == "inf"
+    assert doc["verdict"] == "ill-conditioned"
+
+
+@pytest.mark.parametrize("field", ["u", "z"])
+def test_kernels_beyond_double_precision_name_the_field(tmp_path, field):
+    """|lam'| = 6e5: sinh(sqrt(|lam'|)) leaves double precision (the fuzzer found overflow warnings
+    in the continuum kernel gains and the norms); check and gains answer one line naming
+    <field>.lam, exit 2."""
+    from click.testing import CliRunner
+    from test_simulate import small
+
+    from toolkit.cli import main
+
+    text = small(text=True).replace(f"[{field}]\nlam = ", f"[{field}]\nlam = 6e5 # ")
+    path = tmp_path / "stiff.toml"
+    path.write_text(text)
+    for command in ("check", "gains"):
+        res = CliRunner().invoke(main, [command, str(path)])
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.output
+        assert lines[0].startswith(f"error: {path}: {field}.lam: "), lines[0]
+        assert "double precision" in lines[0], lines[0]

@@ -49,7 +49,10 @@ def test_json_has_the_issues_keys_and_the_apis_numbers(small_design, tmp_path):
     m = toolkit.mode_margins(d, "u", doc["margins"]["u"]["mode"], dhat=0.45)
     assert doc["margins"]["u"]["phase"] == pytest.approx(m.phase_margin, rel=1e-9)
     assert doc["margins"]["u"]["delay"] == pytest.approx(m.delay_margin)
-    assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == ["bode.png", "nyquist.png", "robustness_map.png"]
+    assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == ["bode.png", "nyquist.png", "robustness.json",
+                                                                   "robustness_map.png"]
+    assert json.loads((tmp_path / "fig" / "robustness.json").read_text()) == doc  # the report, written whole
+    assert [p.name for p in tmp_path.iterdir()] == ["fig"]  # no staging directory or lock left beside it
     for lo, hi in doc["stable_delays"]:  # the ends of each interval are stable
         for D in (lo, hi):
             assert toolkit.sampled_loop_certificate(d, delay=D, dhat=0.45).stable

@@ -11,6 +11,10 @@ The public entry points, in the order data flows through them (docs/architecture
     toolkit.generate(design, "out/")                          # C of the controller step (codegen)
     ode, layout = toolkit.mol_model(design)                   # the plant as CasADi objects (sim)
     cert = toolkit.sampled_loop_certificate(design)           # the implemented loop's spectrum (analysis)
+    toolkit.check_budget(design, "simulate")                  # memory and time, before allocating
+
+Every command checks its budget first (toolkit.budget; docs/reliability.md) and writes its
+output directory whole or not at all (toolkit.io).
 
 Every error the toolkit raises on purpose derives from `ToolkitError` (toolkit.exceptions).
 """
@@ -23,24 +27,29 @@ from .analysis import (
     robustness_map,
     sampled_loop_certificate,
 )
+from .budget import check_budget, command_budget
 from .codegen import BuildResult, GenerateResult, build, compiled_controller, generate, load
 from .control import FUNCTIONS, Controller, FieldEvaluation, NormalizerWeights, StepOutput
 from .exceptions import (
     AnalysisError,
+    BudgetError,
     CodegenError,
     CompilerNotFound,
     CompilerWarning,
     ConditionError,
     DelayError,
     DesignError,
+    Interrupted,
     KernelError,
     NormError,
     NumericalOverflow,
+    OutputError,
     SimulationError,
     ToolkitError,
 )
 from .kernels import Kernels, NetworkKernels
 from .model import Design, load_design, parse_design
+from .model.budget import Budget
 from .proof import CheckReport, GainsReport, check_design, gains_report, normalizer_weights
 from .sim import (
     ExportResult,
@@ -57,6 +66,7 @@ from .sim import (
     run_scenario,
     simulate,
 )
+from .sim.outputs import run_fingerprint
 
 __all__ = [
     "load_design",
@@ -93,6 +103,10 @@ __all__ = [
     "ModeMargins",
     "robustness_map",
     "RobustnessMap",
+    "run_fingerprint",
+    "check_budget",
+    "command_budget",
+    "Budget",
     "generate",
     "build",
     "load",
@@ -108,6 +122,9 @@ __all__ = [
     "NormError",
     "DelayError",
     "NumericalOverflow",
+    "BudgetError",
+    "OutputError",
+    "Interrupted",
     "CodegenError",
     "CompilerNotFound",
     "CompilerWarning",

@@ -27,6 +27,15 @@ __all__ = ["ATOL", "WindingError", "chi", "circle_response", "count_outside", "n
 
 #: Plant terms whose bound on the circle is below this are left out of the winding count.
 ATOL = 1e-14
+#: Elements of the (points x modes) and (points x taps) products evaluated at once, and arcs
+#: refined at once: the count's memory grows with the points and the modes, not with their
+#: product (toolkit.analysis.budget).
+ELEMENTS, BLOCK = 2**18, 4096
+
+
+def _rows(width: int) -> int:
+    """Points per block of a (points x width) product."""
+    return max(64, ELEMENTS // max(int(width), 1))
 
 
 class WindingError(RuntimeError):
@@ -42,9 +51,15 @@ def _fir(loop: LagLoop, z: np.ndarray, derivative: bool = False):
         return (zero, zero) if derivative else zero
     if not derivative and z.size > 64 and 4 * idx.size > loop.f.size:
         return np.polynomial.polynomial.polyval(1.0 / z, loop.f)
-    P = np.exp(-np.outer(np.log(z), idx))
-    val = P @ loop.f[idx]
-    return (val, -(P @ (idx * loop.f[idx])) / z) if derivative else val
+    val = np.empty(z.shape, dtype=complex)
+    dval = np.empty(z.shape, dtype=complex) if derivative else None
+    rows = _rows(idx.size)
+    for i in range(0, z.size, rows):  # the (points x taps) powers a block of points at a time
+        P = np.exp(-np.outer(np.log(z[i : i + rows]), idx))
+        val[i : i + rows] = P @ loop.f[idx]
+        if derivative:
+            dval[i : i + rows] = -(P @ (idx * loop.f[idx])) / z[i : i + rows]
+    return (val, dval) if derivative else val
 
 
 def _plant_terms(loop: LagLoop, R: float):
@@ -62,7 +77,10 @@ def _chi_on(loop: LagLoop, z: np.ndarray, rho, a, lags, fir=None, deflate=(), po
     column per lag) may be supplied on a uniform grid."""
     G = (_fir(loop, z) if fir is None else fir).astype(complex)
     if rho.size:
-        S = (1.0 / (z[:, None] - rho[None, :])) @ a
+        S = np.empty((z.size, a.shape[1]), dtype=complex)
+        rows = _rows(rho.size)
+        for i in range(0, z.size, rows):  # row by row the same product, a block of points at a time
+            S[i : i + rows] = (1.0 / (z[i : i + rows, None] - rho[None, :])) @ a
         if powers is None:
             powers = np.exp(-np.outer(np.log(z), lags))
         G = G + (powers * S).sum(1)
@@ -230,19 +248,23 @@ def winding(loop: LagLoop, R: float, max_step: float = np.pi / 3, min_arc: float
         budget -= 15 * ta.size
         if budget < 0:
             raise WindingError(f"too many roots near |z| = {R}: not resolved")
-        t = ta[:, None] + (tb - ta)[:, None] * sub[None, :]
-        c = np.empty(t.shape, dtype=complex)
-        c[:, 0], c[:, -1] = ca, cb
-        inner = (R * np.exp(1j * t[:, 1:-1])).ravel()
-        c[:, 1:-1] = _chi_on(loop, inner, rho, a, lags, deflate=deflate).reshape(t.shape[0], 15)
-        i_min = np.unravel_index(np.argmin(np.abs(c)), c.shape)
-        if abs(c[i_min]) < best[0]:
-            best = (float(abs(c[i_min])), float(t[i_min]))
-        dd = _wrap(np.diff(np.angle(c), axis=1))
-        b2 = np.abs(dd) >= max_step
-        total += dd[~b2].sum()
-        r, q = np.nonzero(b2)
-        ta, tb, ca, cb = t[r, q], t[r, q + 1], c[r, q], c[r, q + 1]
+        arcs = []
+        for i in range(0, ta.size, BLOCK):  # a block of arcs at a time: memory O(BLOCK), not O(arcs)
+            sl = slice(i, i + BLOCK)
+            t = ta[sl, None] + (tb[sl] - ta[sl])[:, None] * sub[None, :]
+            c = np.empty(t.shape, dtype=complex)
+            c[:, 0], c[:, -1] = ca[sl], cb[sl]
+            inner = (R * np.exp(1j * t[:, 1:-1])).ravel()
+            c[:, 1:-1] = _chi_on(loop, inner, rho, a, lags, deflate=deflate).reshape(t.shape[0], 15)
+            i_min = np.unravel_index(np.argmin(np.abs(c)), c.shape)
+            if abs(c[i_min]) < best[0]:
+                best = (float(abs(c[i_min])), float(t[i_min]))
+            dd = _wrap(np.diff(np.angle(c), axis=1))
+            b2 = np.abs(dd) >= max_step
+            total += dd[~b2].sum()
+            r, q = np.nonzero(b2)
+            arcs.append((t[r, q], t[r, q + 1], c[r, q], c[r, q + 1]))
+        ta, tb, ca, cb = (np.concatenate(x) for x in zip(*arcs))
     else:
         raise WindingError(f"chi not resolved on |z| = {R}")
     w = round(total / (2 * np.pi)) + sum(1 for r in deflate if abs(r) < R)

@@ -1,7 +1,9 @@
 """The `formation` command: thin over the toolkit, one module per subcommand (docs/cli.md).
 
 Exit codes: 0 success (an ill-conditioned but valid design included), 2 bad input (design file,
-arguments: one line on stderr naming the key, no traceback), 3 a run that diverged.
+arguments, a budget above the memory limit, an unwritable or busy --out: one line on stderr naming
+the key, no traceback), 3 a run that diverged, 70 an internal error, 130/143 interrupted
+(`common.guarded`, on every command).
 """
 
 from __future__ import annotations

@@ -1,7 +1,10 @@
 """`formation export DESIGN --out DIR`: the method-of-lines model as CasADi files (docs/export.md).
 
-Exit codes: 0 success, 2 bad input (design file, option, output directory), one line on stderr and
-no traceback, nothing written (docs/cli.md).
+The model is budgeted before it is built (toolkit.sim.budget.export_budget_of: its functions, C
+and composed discretisation grow with the grid); DIR is locked and written through a staging
+directory swapped into place whole (toolkit.sim.export, toolkit.io).  Exit codes: 0 success, 2 bad
+input (design file, option, output directory, budget), one line on stderr and no traceback,
+nothing written (docs/cli.md); 130/143 interrupted, DIR as it was.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import click
 
 from ..exceptions import SimulationError, ToolkitError
 from ..sim.export import export_model
-from .common import fail, read_design
+from .common import enforce_budget, fail, guarded, max_memory_option, read_design
 
 __all__ = ["export"]
 
@@ -48,7 +51,9 @@ def _size(nbytes: int) -> str:
 @click.option("--delay", default=None, metavar="D",
               help="The input delay [s]: when D/TS is not a whole number, split each sample at the delayed "
                    "hold's kink frac(D/TS) (inputs U0, Ukink, U1).  Default: one piece.")
-def export(design_path, out_dir, coordinates, sample_time, hold, delay):
+@max_memory_option
+@guarded
+def export(design_path, out_dir, coordinates, sample_time, hold, delay, max_memory):
     """Export DESIGN's agent network as CasADi functions into DIR.
 
     DIR receives ode.casadi, integrator.casadi, discrete.casadi, pack.casadi, unpack.casadi
@@ -57,7 +62,8 @@ def export(design_path, out_dir, coordinates, sample_time, hold, delay):
     """
     Ts = _number(sample_time, "--sample-time")
     D = _number(delay, "--delay")
-    design = read_design(design_path)
+    design = read_design(design_path, max_memory)
+    enforce_budget(design, "export", design_path, max_memory, coordinates=coordinates)
     try:
         res = export_model(design, out_dir, coordinates=coordinates, sample_time=Ts, hold=hold, delay=D)
     except SimulationError as exc:

@@ -1,24 +1,27 @@
 """`formation roa DESIGN`: the empirical region of attraction of the update laws against the
 certified one (docs/cli.md, docs/adaptation.md).
 
-Exit codes: 0 success, 2 bad input (design file or option, one line naming it, nothing written).
+The search is budgeted before anything is allocated (toolkit.sim.budget.roa_budget_of: every
+worker's run at once; fewer workers than the cores when that fits and --workers is not given);
+DIR is locked for the whole search and written through a staging directory swapped into place
+whole (toolkit.io).  Exit codes: 0 success, 2 bad input (design file or option, one line naming
+it, nothing written), 130/143 interrupted (the pool's workers stopped, DIR as it was).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import click
 
 from ..exceptions import ToolkitError
+from ..io import output_directory
 from ..model.design import LAWS
 from ..sim.outputs import json_safe
 from ..sim.roa import empirical_roa
-from .common import fail, jsonable, read_design
+from .common import enforce_budget, fail, guarded, jsonable, max_memory_option, read_design
 
 __all__ = ["roa"]
 
@@ -37,51 +40,43 @@ FIGURE = "roa.png"
 @click.option("--t-end", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Longest run [s] (default: twice the design's simulation.t_end).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def roa(design_path, as_json, law, delays, out_dir, workers, t_end, quiet):
+@max_memory_option
+@guarded
+def roa(design_path, as_json, law, delays, out_dir, workers, t_end, quiet, max_memory):
     """The largest scale r of DESIGN's initial deviation at which each update law regulates, over a
     few true delays (the worst reported), beside the proof's Omega(0) at r and the certified M1."""
-    design = read_design(design_path)
-    if out_dir is not None:
-        _check_writable(Path(out_dir))
+    design = read_design(design_path, max_memory)
     laws = LAWS if law == "both" else (law,)
     laws = tuple(sorted(laws, key=("paper", "normalized").index))
-    try:
-        if quiet or as_json:
-            report = empirical_roa(design, laws, delays, workers, t_end)
-        else:
-            report = _with_progress(design, laws, delays, workers, t_end)
-    except ToolkitError as exc:
-        fail(f"{design_path}: {exc}")
-    doc = jsonable(json_safe(report.to_dict()))
-    if out_dir is not None:
-        _write(Path(out_dir), doc)
+    budget = enforce_budget(design, "roa", design_path, max_memory, laws=laws, delays=delays, workers=workers,
+                            t_end=t_end)
+    workers = budget.adjustments.get("workers", workers)
+    for note in budget.notes:
+        click.echo(f"note: {note}", err=True)
+    staging = output_directory(out_dir, key="--out", marker=REPORT) if out_dir is not None else contextlib.nullcontext()
+    with staging as staged:
+        try:
+            if quiet or as_json:
+                report = empirical_roa(design, laws, delays, workers, t_end)
+            else:
+                report = _with_progress(design, laws, delays, workers, t_end)
+        except ToolkitError as exc:
+            fail(f"{design_path}: {exc}")
+        doc = jsonable(json_safe(report.to_dict()))
+        if staged is not None:
+            _write(staged.path, doc)
     if as_json:
         click.echo(json.dumps(doc, indent=2))
     else:
         _summary(doc, out_dir)
 
 
-def _check_writable(out: Path) -> None:
-    """Before the runs: DIR (or its nearest existing parent) must be a writable directory."""
-    probe = out
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        fail(f"--out: cannot write to {out} ({probe} is not a writable directory)")
-
-
 def _write(out: Path, doc: dict) -> None:
+    """The report and its figure into the staging directory (swapped into place by the command)."""
     from ..sim.plots import plot_roa
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
-    try:
-        (tmp / REPORT).write_text(json.dumps(doc, indent=2) + "\n")
-        plot_roa(doc, tmp / FIGURE)
-        for item in sorted(tmp.iterdir()):
-            os.replace(item, out / item.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    (out / REPORT).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    plot_roa(doc, out / FIGURE)
 
 
 def _with_progress(design, laws, delays, workers, t_end):

@@ -2,17 +2,18 @@
 [--map [--points N]] [--out DIR]`: the implemented loop's spectral certificate, its margins and
 the robustness map (docs/robustness.md, docs/cli.md).
 
-Exit codes: 0 success (an unstable loop included: the report says so), 2 bad input (one line on
-stderr naming the option, nothing written).
+The point, its margins and the map are budgeted before anything is allocated
+(toolkit.analysis.budget: the delay line's taps D/Ts, the rings, the map's points); DIR is locked
+and written through a staging directory swapped into place whole (toolkit.io): robustness.json
+(the report) and the figures.  Exit codes: 0 success (an unstable loop included: the report says
+so), 2 bad input (one line on stderr naming the option, nothing written), 130/143 interrupted.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import click
@@ -25,10 +26,13 @@ from ..analysis.loopmodel import DesignLoops
 from ..analysis.report import field_margins, margins_summary, worst_mode_response
 from ..analysis.robustness import robustness_map
 from ..exceptions import AnalysisError, ToolkitError
+from ..io import output_directory
 from ..model.design import IMPLEMENTATIONS
-from .common import fail, jsonable, read_design
+from .common import enforce_budget, fail, guarded, jsonable, max_memory_option, read_design
 
 __all__ = ["robustness"]
+
+REPORT = "robustness.json"
 
 #: The analysis' keys as the command's options.
 _OPTIONS = {"delay": "--delay", "dhat": "--dhat", "implementation": "--implementation", "points": "--points",
@@ -51,12 +55,14 @@ def _option_error(design_path: str, exc: ToolkitError) -> None:
 @click.option("--map", "with_map", is_flag=True, help="Also the spectral radius over (true D, Dh) in [D_lo, D_hi]^2.")
 @click.option("--points", type=int, default=None, help="Grid points per axis of the map (default 21).")
 @click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
-              help="Write the figures (map with its stability boundary, Nyquist and Bode of the worst mode).")
-def robustness(design_path, as_json, delay, dhat, implementation, with_map, points, out_dir):
+              help=f"Write {REPORT} and the figures (map with its stability boundary, Nyquist and Bode of the worst mode).")
+@max_memory_option
+@guarded
+def robustness(design_path, as_json, delay, dhat, implementation, with_map, points, out_dir, max_memory):
     """The implemented loop of DESIGN with a fixed delay estimate: its exact sampled-data spectral
     radius and decay rate (worst field and mode), the worst modes' gain, phase, disk and delay
     margins, and with --map the spectral radius over (true D, Dh) and the delays Dh stabilises."""
-    design = read_design(design_path)
+    design = read_design(design_path, max_memory)
     if implementation is not None and implementation not in IMPLEMENTATIONS:
         fail(f"--implementation: must be one of {', '.join(IMPLEMENTATIONS)}, got {implementation!r}")
     if points is not None and not with_map:
@@ -67,17 +73,31 @@ def robustness(design_path, as_json, delay, dhat, implementation, with_map, poin
         D, Dh, Ts, impl = point_arguments(design, delay, dhat, None, implementation)
     except ToolkitError as exc:
         _option_error(design_path, exc)
-    if out_dir is not None:
-        _check_writable(Path(out_dir))
-    try:
-        loops = DesignLoops(design)
-        cert = sampled_loop_certificate(design, D, Dh, Ts, impl, loops=loops)
-        margins = field_margins(design, cert, loops)
-        rmap = None
-        if with_map or out_dir is not None:
-            rmap = robustness_map(design, points=points or 21, sample_time=Ts, implementation=impl, dhat=Dh)
-    except ToolkitError as exc:
-        _option_error(design_path, exc)
+    enforce_budget(design, "robustness", design_path, max_memory, delay=delay, with_map=with_map, points=points,
+                   figures=out_dir is not None, sample_time=Ts)
+    staging = output_directory(out_dir, key="--out", marker=REPORT) if out_dir is not None else contextlib.nullcontext()
+    with staging as staged:
+        try:
+            report, loops, cert, rmap = _analysis(design, D, Dh, Ts, impl, with_map, points, out_dir is not None)
+        except ToolkitError as exc:
+            _option_error(design_path, exc)
+        if staged is not None:
+            report["files"] = _write_figures(staged.path, design, loops, cert, rmap)
+            (staged.path / REPORT).write_text(json.dumps(jsonable(report), indent=2) + "\n", encoding="utf-8")
+    if as_json:
+        click.echo(json.dumps(jsonable(report), indent=2))
+        return
+    _print(design, report, cert)
+
+
+def _analysis(design, D, Dh, Ts, impl, with_map, points, figures):
+    """The certificate, each field's worst mode's margins and (with the map or the figures) the map."""
+    loops = DesignLoops(design)
+    cert = sampled_loop_certificate(design, D, Dh, Ts, impl, loops=loops)
+    margins = field_margins(design, cert, loops)
+    rmap = None
+    if with_map or figures:
+        rmap = robustness_map(design, points=points or 21, sample_time=Ts, implementation=impl, dhat=Dh)
     report = {
         "design": design.name,
         "sample_time": Ts,
@@ -89,36 +109,14 @@ def robustness(design_path, as_json, delay, dhat, implementation, with_map, poin
     }
     if with_map:
         report.update({k: v for k, v in rmap.to_dict().items() if k in ("map", "stable_delays")})
-    if out_dir is not None:
-        report_files = _write_figures(Path(out_dir), design, loops, cert, rmap)
-        report["files"] = report_files
-    if as_json:
-        click.echo(json.dumps(jsonable(report), indent=2))
-        return
-    _print(design, report, cert)
-
-
-def _check_writable(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out, prefix=".probe."):
-            pass
-    except OSError as exc:
-        fail(f"--out: cannot write to {out} ({exc.strerror or exc.__class__.__name__})")
+    return report, loops, cert, rmap
 
 
 def _write_figures(out: Path, design, loops, cert, rmap) -> list[str]:
-    """The three figures into a temporary folder inside out, moved into place when all exist."""
+    """The three figures into the staging directory (the command swaps it into place whole)."""
     w, L, title = worst_mode_response(design, loops, cert)
-    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
-    try:
-        files = [plot_map(rmap, tmp / "robustness_map.png").name, plot_nyquist(w, L, title, tmp / "nyquist.png").name,
-                 plot_bode(w, L, title, tmp / "bode.png").name]
-        for f in files:
-            os.replace(tmp / f, out / f)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return files
+    return [plot_map(rmap, out / "robustness_map.png").name, plot_nyquist(w, L, title, out / "nyquist.png").name,
+            plot_bode(w, L, title, out / "bode.png").name]
 
 
 def _fmt(x) -> str:

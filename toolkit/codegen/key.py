@@ -5,6 +5,7 @@ templates), and its SHA-256.  An unchanged key means the files are reused, not r
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib.util
 import json
@@ -45,20 +46,12 @@ def _module_path(name: str) -> Path | None:
     return None
 
 
-def source_files() -> list[Path]:
+@functools.cache
+def source_files() -> tuple[Path, ...]:
     """Every toolkit module that builds the generated graph: toolkit.codegen.functions and what it
     imports, transitively (the proof's modules too: the normalised law's weights come from them).
     Its digest is part of the key, so editing the graph regenerates the C.  The import graph is
     read once per process (the files' bytes are hashed at every key)."""
-    if not _SOURCES:
-        _SOURCES.extend(_import_closure())
-    return list(_SOURCES)
-
-
-_SOURCES: list[Path] = []
-
-
-def _import_closure() -> list[Path]:
     seen: dict[str, Path] = {}
     todo = ["toolkit.codegen.functions"]
     while todo:
@@ -73,7 +66,7 @@ def _import_closure() -> list[Path]:
                 base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
                 todo.append(base)
                 todo.extend(f"{base}.{a.name}" for a in node.names)  # `from . import law`
-    return sorted(set(seen.values()))
+    return tuple(sorted(set(seen.values())))
 
 
 def _digest_files(paths) -> str:

@@ -6,8 +6,10 @@ unpack.casadi (`Function.save`: `casadi.Function.load` reads them back, no toolk
 layout.json (the state and input blocks, units, the held input, the design's digest), ode.c / ode.h
 (`Function.generate` of the right-hand side, for users who integrate in C), discrete.c /
 discrete.h (the discrete model, its products as the code generator's C loops) and a README on how
-to load and call them.  Everything is written into a temporary folder inside the directory and moved
-into place at the end: an interrupted or failed export leaves no half-written output.
+to load and call them.  Everything is written into a staging directory beside it and swapped into
+place whole (toolkit.io.output_directory, the directory locked meanwhile): an interrupted or failed
+export leaves the previous export, or nothing, never a mix; a directory that holds other files (no
+layout.json) is refused rather than replaced.
 """
 
 from __future__ import annotations
@@ -15,8 +17,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,9 +24,9 @@ from pathlib import Path
 import casadi as ca
 import jinja2
 
-from ..codegen.files import prepare_out_dir
 from ..codegen.key import toolkit_version
 from ..exceptions import SimulationError
+from ..io import output_directory
 from ..model.agents import initial_positions
 from ..model.design import Design
 from .delay import kink_fraction
@@ -98,7 +98,7 @@ def _io(fn: ca.Function) -> dict:
 
 
 def export_model(design: Design, out_dir, coordinates: str = "modes", sample_time: float | None = None,
-                 hold: str = "foh", delay: float | None = None) -> ExportResult:
+                 hold: str = "foh", delay: float | None = None, lock: bool = True) -> ExportResult:
     """Write the model's CasADi files, layout.json, the C of the ODE and a README into out_dir.
 
     Parameters
@@ -106,7 +106,8 @@ def export_model(design: Design, out_dir, coordinates: str = "modes", sample_tim
     design : Design
         The design.
     out_dir : str or Path
-        The directory (created if missing; files of an earlier export are replaced).
+        The directory (created if missing; an earlier export there is replaced whole; a directory
+        holding other files is refused with `OutputError`).
     coordinates : {"modes", "agents", "eigen"}
         The state's coordinates (toolkit.sim.layout).
     sample_time : float, optional
@@ -116,6 +117,9 @@ def export_model(design: Design, out_dir, coordinates: str = "modes", sample_tim
     delay : float, optional
         The plant's input delay D [s]: when D/Ts is not a whole number, each sample is split at the
         delayed hold's kink a = frac(D/Ts) (inputs U0, Ukink, U1).  None: one piece.
+    lock : bool
+        Hold out_dir's lock while writing (toolkit.io.exclusive_lock): a second export into it
+        meanwhile refuses.
 
     Returns
     -------
@@ -138,10 +142,8 @@ def export_model(design: Design, out_dir, coordinates: str = "modes", sample_tim
         "unpack": unpack,
     }
     out = Path(out_dir)
-    prepare_out_dir(out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".partial-", dir=out))
-    try:
+    with output_directory(out, key="--out", marker=LAYOUT, lock=lock) as staged:
+        tmp = staged.path
         for name, fn in functions.items():
             fn.save(str(tmp / f"{name}.casadi"))
         for name, fn in (("ode", ode), ("discrete", with_c_loops(functions["discrete"]))):
@@ -170,9 +172,5 @@ def export_model(design: Design, out_dir, coordinates: str = "modes", sample_tim
         readme = env.get_template("README.md.j2").render(doc=doc, layout=layout, sample=sh, functions=functions)
         (tmp / "README.md").write_text(readme, encoding="utf-8")
         files = {p.name: p.stat().st_size for p in sorted(tmp.iterdir())}
-        for item in sorted(tmp.iterdir()):
-            os.replace(item, out / item.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return ExportResult(out, coordinates, layout.size, layout.input_size, doc["sample"], files,
                         time.perf_counter() - t0)

@@ -18,7 +18,10 @@ points of [D_lo, D_hi]; at each, the known-delay loop is run first, and a delay 
 not regulate (K fixed: not every D is) is reported and left out of the worst case.
 
 The runs are independent: they run on a process pool whose workers keep the compiled step, the
-weights b1, b2 and the plant's discretisations of their design for the whole search.
+weights b1, b2 and the plant's discretisations of their design for the whole search.  The
+workers leave SIGINT to the parent and die on SIGTERM: a search interrupted in the parent (or
+failing there) cancels what is queued and stops the workers before it unwinds (`_stop`), so no
+run outlives the command.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import dataclasses
 import math
 import multiprocessing as mp
 import os
+import signal
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -135,9 +139,28 @@ def run_once(design: Design, law: str, D: float, r: float, t_end: float, known: 
 
 
 def _init_worker(design: Design, optimum, how) -> None:
-    """A pool worker: the design's gains optimum (its weights) preloaded, its step loaded once."""
+    """A pool worker: SIGINT ignored (the parent stops the pool) and SIGTERM fatal (a forked worker
+    inherits the parent's handlers), the design's gains optimum (its weights) preloaded, its step
+    loaded once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _load(design, optimum, how)
+
+
+def _load(design: Design, optimum, how) -> None:
+    """The design's gains optimum (its weights) remembered and its step loaded, for the runs."""
     remember_optimum(design, optimum)
     step_function(design, *how)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued runs and terminate the workers (an interrupted or failed search)."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # the executor keeps them here
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in workers:
+        p.terminate()
+    for p in workers:
+        p.join(5)
 
 
 @dataclass(frozen=True)
@@ -219,7 +242,7 @@ class _InProcess:
     worker)."""
 
     def __init__(self, initargs: tuple):
-        _init_worker(*initargs)
+        _load(*initargs)  # in this process: its signal handlers stay as they are
 
     def submit(self, fn, *args) -> Future:
         fut: Future = Future()
@@ -229,11 +252,8 @@ class _InProcess:
             fut.set_exception(exc)
         return fut
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> bool:
-        return False
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        """Nothing runs in the background."""
 
 
 def _executor(workers: int, initargs: tuple):
@@ -282,7 +302,8 @@ def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | Non
     Ds = roa_delays(design, delays)
     searches = [_Search(law, D, grid) for law in laws for D in Ds]
     checks: dict[float, dict] = {}
-    with _executor(workers, (design, optimum, how)) as pool:
+    pool = _executor(workers, (design, optimum, how))
+    try:
         pending = {pool.submit(run_once, design, "normalized", D, 1.0, t_end, True, how): D for D in Ds}
         pending.update({pool.submit(run_once, design, s.law, s.D, r, t_end, False, how): s for s in searches for r in s.grid})
         done, submitted = 0, len(pending)
@@ -299,6 +320,10 @@ def empirical_roa(design: Design, laws=LAWS, delays: int = 3, workers: int | Non
                     submitted += 1
             if progress is not None:
                 progress(done, submitted)
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown()
     return _report(design, laws, Ds, searches, checks, optimum, t_end, workers, how, time.perf_counter() - t0)
 
 
