@@ -131,6 +131,15 @@ def test_readme_main_command_is_a_formation_command():
     from toolkit.cli import main as group
 
     assert words[1] in group.commands, f"{words[1]} is not a formation command"
+    assert words[1] == "certify" and "designs/" in words, f"the main job is formation certify designs/: {main}"
+
+
+def test_ci_installs_the_browser_of_the_report_tests():
+    """.ci/run installs Debian's chromium when it is missing (tests/test_certify.py opens the
+    reports in it and fails, never skips, without it)."""
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    assert re.search(r"command -v chromium", ci)
+    assert "apt-get install -y --no-install-recommends chromium" in ci
 
 
 def test_python_m_toolkit_cli_runs():
